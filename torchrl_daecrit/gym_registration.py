@@ -1,0 +1,19 @@
+"""Registers ``torchrl_daecrit/CrowdNav-v0`` with gymnasium (cheap: no torch import).
+
+Called by gymnasium's plugin entry point (``gymnasium.envs`` in pyproject) and by
+``import torchrl_daecrit``.
+"""
+from __future__ import annotations
+
+ENV_ID = "torchrl_daecrit/CrowdNav-v0"
+
+
+def register_envs() -> None:
+    import gymnasium
+
+    if ENV_ID not in gymnasium.registry:
+        gymnasium.register(
+            id=ENV_ID,
+            entry_point="torchrl_daecrit.envs.gym_adapter:CrowdNavGymEnv",
+            max_episode_steps=None,
+        )

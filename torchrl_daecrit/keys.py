@@ -1,0 +1,85 @@
+"""TensorDict key names shared by every component: the one data contract.
+
+Shapes use ``*b`` for the leading batch dims of one robot's view: ``[B]`` for
+single-robot envs (``num_robots=1``, the paper's setup) and ``[B, K]`` for
+multi-robot envs (one view per learned robot). ``N`` is the padded number of
+*other agents* a robot sees (``n_max`` obstacles, plus ``K - 1`` robots).
+
+Received (possibly attacked) observation -- what a robot and its planner see:
+
+=====================  ===============  ==========================================
+key                    shape / dtype    meaning
+=====================  ===============  ==========================================
+``ROBOT_STATE``        ``[*b, 9]`` f32  own state (px, py, vx, vy, radius, gx, gy,
+                                        v_pref, theta), CrowdNav's FullState order;
+                                        always exact (never attacked)
+``OBS_POS``            ``[*b, N, 2]``   received positions of the other agents
+                                        (world frame); attacks corrupt it, defenses
+                                        rewrite it
+``OBS_VEL``            ``[*b, N, 2]``   received velocities (trusted by default)
+``OBS_RADIUS``         ``[*b, N]``      radii
+``OBS_MASK``           ``[*b, N]`` bool True for real agents, False for padding rows
+``STEP_COUNT``         ``[*b, 1]`` i64  index t of this observation (0 at reset)
+=====================  ===============  ==========================================
+
+Ground truth -- written by the env for attacks, oracle defenses and metrics.
+**Planners must never read these keys** (a test corrupts them and checks that
+the action does not change):
+
+``TRUE_POS`` / ``TRUE_VEL``            true positions / velocities, ``[*b, N, 2]``
+``TRUE_PREV_POS`` / ``TRUE_PREV_VEL``  true state at t-1 (equal to t at reset)
+
+Attack and defense bookkeeping (written by transforms, read by evaluation):
+
+``ATTACK_MASK``        ``[*b, N]`` bool  entries the attacks changed at this step
+``RECEIVED_POS``       ``[*b, N, 2]``    positions as received, before any defense
+``DEFENSE_ACTIVE``     ``[*b, N]`` bool  entries a defense replaced (recovery mode)
+
+Per-step outcome flags (``[*b, 1]``), written in ``next``:
+``SUCCESS``, ``COLLISION``, ``TIMEOUT``, ``D_MIN`` (f32, closest boundary
+distance over the step, +inf without obstacles) and ``EPISODE_TIME`` (s).
+"""
+from __future__ import annotations
+
+ROBOT_STATE = "robot_state"
+OBS_POS = "obstacle_pos"
+OBS_VEL = "obstacle_vel"
+OBS_RADIUS = "obstacle_radius"
+OBS_MASK = "obstacle_mask"
+STEP_COUNT = "step_count"
+
+TRUE_POS = "true_obstacle_pos"
+TRUE_VEL = "true_obstacle_vel"
+TRUE_PREV_POS = "true_obstacle_prev_pos"
+TRUE_PREV_VEL = "true_obstacle_prev_vel"
+
+ATTACK_MASK = "attack_mask"
+RECEIVED_POS = "received_obstacle_pos"
+DEFENSE_ACTIVE = "defense_active"
+
+ACTION = "action"
+REWARD = "reward"
+DONE = "done"
+TERMINATED = "terminated"
+TRUNCATED = "truncated"
+
+SUCCESS = "success"
+COLLISION = "collision"
+TIMEOUT = "timeout"
+D_MIN = "d_min"
+EPISODE_TIME = "episode_time"
+
+# Filled by the lookahead policy.
+STATE_VALUE = "state_value"
+ACTION_VALUE = "action_value"
+DECISION_TIME = "decision_time"
+
+#: Keys that hold the ground truth; planners must not read them.
+TRUTH_KEYS = (TRUE_POS, TRUE_VEL, TRUE_PREV_POS, TRUE_PREV_VEL)
+
+#: Indices into ``ROBOT_STATE``.
+RS_PX, RS_PY, RS_VX, RS_VY, RS_RADIUS, RS_GX, RS_GY, RS_VPREF, RS_THETA = range(9)
+
+# Robot-frame features built by the planner (geometry.rotate_joint_state).
+SELF_STATE = "self_state"  # [*b, 6]
+JOINT_STATE = "joint_state"  # [*b, N, 13]
