@@ -1,7 +1,8 @@
 """Registers ``torchrl_daecrit/CrowdNav-v0`` with gymnasium (cheap: no torch import).
 
-Called by gymnasium's plugin entry point (``gymnasium.envs`` in pyproject) and by
-``import torchrl_daecrit``.
+Called by ``import torchrl_daecrit`` (gymnasium 1.x has no plugin loading), so
+``import torchrl_daecrit; gymnasium.make("torchrl_daecrit/CrowdNav-v0")`` works, and so
+does ``gymnasium.make("torchrl_daecrit:torchrl_daecrit/CrowdNav-v0")`` without the import.
 """
 from __future__ import annotations
 

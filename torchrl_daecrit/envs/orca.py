@@ -75,6 +75,9 @@ class ObstacleOrca:
         lists, as from ``Tensor.tolist()``); ``out_pos``/``out_vel`` are
         ``[B, M, 2]`` float64 arrays.
         """
+        vals: list[float] = []
+        flat_idx: list[int] = []
+        M = out_pos.shape[1]
         for b in rows:
             sim = self.sims[b]
             m = self.counts[b]
@@ -88,14 +91,15 @@ class ObstacleOrca:
                     sim.set_agent_velocity(m + k, (rv[k][0], rv[k][1]))
                     sim.set_agent_pref_velocity(m + k, (0.0, 0.0))
             sim.do_step()
-            op, ov = out_pos[b], out_vel[b]
             for j in range(m):
                 p = sim.get_agent_position(j)
                 v = sim.get_agent_velocity(j)
-                op[j, 0] = p.x
-                op[j, 1] = p.y
-                ov[j, 0] = v.x
-                ov[j, 1] = v.y
+                vals += (p.x, p.y, v.x, v.y)
+            flat_idx.extend(range(b * M, b * M + m))
+        if flat_idx:
+            arr = np.asarray(vals, dtype=np.float64).reshape(-1, 4)
+            out_pos.reshape(-1, 2)[flat_idx] = arr[:, :2]
+            out_vel.reshape(-1, 2)[flat_idx] = arr[:, 2:]
 
 
 class OrcaPolicy(TensorDictModuleBase):

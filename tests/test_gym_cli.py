@@ -1,0 +1,95 @@
+"""Gymnasium adapter, trajectory rendering and the first `daecrit evaluate` / `render` / `demo`."""
+from __future__ import annotations
+
+import json
+
+import gymnasium
+import numpy as np
+import pytest
+from gymnasium.utils.env_checker import check_env
+
+import torchrl_daecrit  # noqa: F401  (registers torchrl_daecrit/CrowdNav-v0)
+from torchrl_daecrit.cli import main
+from torchrl_daecrit.evaluation import EvalConfig, evaluate
+
+
+@pytest.mark.parametrize("observation", ["dict", "flat"])
+def test_gymnasium_env_passes_checker(observation):
+    env = gymnasium.make("torchrl_daecrit/CrowdNav-v0", observation=observation, obstacles=(1, 5))
+    check_env(env.unwrapped, skip_render_check=True)
+    obs, info = env.reset(seed=3)
+    assert env.action_space.n == 81
+    obs2, _ = env.reset(seed=3)
+    if observation == "dict":
+        np.testing.assert_array_equal(obs["obstacle_pos"], obs2["obstacle_pos"])
+        assert "true_obstacle_pos" not in obs
+    else:
+        np.testing.assert_array_equal(obs, obs2)
+    _, r, term, trunc, info = env.step(0)
+    assert set(info) >= {"success", "collision", "timeout", "d_min", "episode_time"}
+
+
+def test_gymnasium_rejects_bad_action():
+    env = gymnasium.make("torchrl_daecrit/CrowdNav-v0").unwrapped
+    env.reset(seed=0)
+    with pytest.raises(ValueError, match="81"):
+        env.step(81)
+
+
+def test_evaluate_json_schema_and_per_case(tmp_path):
+    out = tmp_path / "e.json"
+    rc = main(["evaluate", "--planner", "orca", "--obstacles", "5-5", "--sets", "2", "--cases", "20",
+               "--seed", "1", "--per-case", "--json", str(out), "--quiet"])
+    assert rc == 0
+    res = json.loads(out.read_text())
+    for key in ("success", "collision", "timeout", "nav_time", "dec_time", "correction_error", "attack_strength"):
+        assert set(res[key]) == {"mean", "sd", "per_set"} and len(res[key]["per_set"]) == 2
+    assert res["success"]["mean"] + res["collision"]["mean"] + res["timeout"]["mean"] == pytest.approx(1.0)
+    assert len(res["outcomes"]) == 40 and set(res["outcomes"]) <= {"success", "collision", "timeout"}
+    assert res["config"]["obstacles"] == [5, 5] and res["version"]
+
+
+def test_evaluate_is_deterministic():
+    cfg = EvalConfig(planner="orca", obstacles=(1, 8), sets=2, cases=15, seed=4, per_case=True)
+    a, b = evaluate(cfg), evaluate(cfg)
+    for res in (a, b):
+        res.pop("dec_time")
+        res.pop("wall_time_s")
+    assert a == b
+
+
+def test_orca_with_10_obstacles_matches_crowdnav_rate():
+    """CrowdNav: 0.210 success for the ORCA robot with 10 invisible-robot obstacles."""
+    res = evaluate(EvalConfig(planner="orca", obstacles=(10, 10), sets=1, cases=300, seed=0))
+    assert abs(res["success"]["mean"] - 0.21) <= 0.05
+
+
+@pytest.mark.parametrize(
+    "argv, needle",
+    [
+        (["evaluate", "--planner", "nope"], "'nope'"),
+        (["evaluate", "--obstacles", "5-2"], "5-2"),
+        (["evaluate", "--obstacles", "1-99"], "1-99"),
+        (["evaluate", "--scenario", "maze"], "'maze'"),
+        (["evaluate", "--robots", "0"], "robots=0"),
+        (["evaluate", "--attack-start", "5", "--attack-end", "2"], "attack_end=2"),
+    ],
+)
+def test_cli_user_errors_exit_2_with_message(argv, needle, capsys):
+    assert main(argv + ["--quiet"]) == 2
+    err = capsys.readouterr().err
+    assert needle in err and "Traceback" not in err
+
+
+def test_render_writes_png(tmp_path):
+    out = tmp_path / "traj.png"
+    assert main(["render", "--planner", "orca", "--obstacles", "4-4", "--case", "2", "--out", str(out), "--quiet"]) == 0
+    assert out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_demo_writes_png_and_summary(tmp_path, capsys):
+    assert main(["demo", "--out", str(tmp_path), "--cases", "10"]) == 0
+    assert (tmp_path / "orca_trajectory.png").stat().st_size > 1000
+    summary = json.loads((tmp_path / "orca_summary.json").read_text())
+    assert 0 <= summary["success"]["mean"] <= 1
+    assert "success" in capsys.readouterr().out

@@ -1,0 +1,194 @@
+"""The ``daecrit`` command: evaluate, render, demo.
+
+User errors (bad flags or values, missing files) print one line naming the bad
+value and exit with code 2, never a traceback.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import warnings
+from pathlib import Path
+
+__all__ = ["main", "build_parser"]
+
+
+class UserError(ValueError):
+    """A bad user input; reported without a traceback (exit code 2)."""
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message):  # argparse's own errors: exit 2 with the message
+        raise UserError(message)
+
+
+def _add_eval_flags(p: argparse.ArgumentParser) -> None:
+    from .evaluation.config import DAE_HISTORIES, PLANNERS
+    from .envs.scenarios import CASE_MODES, SCENARIOS
+
+    p.add_argument("--planner", default="orca", help=f"one of {', '.join(PLANNERS)}")
+    p.add_argument("--checkpoint", default=None, help="planner checkpoint (default: shipped weights)")
+    p.add_argument("--defense", default="none", help="none, dae, kalman, ssr, pid_piper, delorean, ...")
+    p.add_argument("--defense-checkpoint", default=None)
+    p.add_argument("--dae-history", default="oracle", help=f"one of {', '.join(DAE_HISTORIES)}")
+    p.add_argument("--attack", default="none", help="none, biased, percentage, zero, delay, rotation, physical_removal")
+    p.add_argument("--attack-scale", type=float, default=None)
+    p.add_argument("--attack-targets", default="all", help="'all' or K obstacles per episode")
+    p.add_argument("--attack-start", type=int, default=1)
+    p.add_argument("--attack-end", type=int, default=None)
+    p.add_argument("--attack-probability", type=float, default=1.0)
+    p.add_argument("--obstacles", default="1-10", help="LO-HI obstacle count per case")
+    p.add_argument("--scenario", default="circle_crossing", help=f"one of {', '.join(SCENARIOS)}")
+    p.add_argument("--robots", type=int, default=1, help="learned robots per scene (Algorithm 2)")
+    p.add_argument("--sets", type=int, default=1)
+    p.add_argument("--cases", type=int, default=200)
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--robot-visible", action="store_true", help="ORCA obstacles see the robot")
+    p.add_argument("--case-mode", default="ours", help=f"one of {', '.join(CASE_MODES)}")
+    p.add_argument("--quiet", action="store_true", help="no progress bars")
+
+
+def _eval_config(args):
+    from .evaluation.config import EvalConfig
+
+    return EvalConfig(
+        planner=args.planner,
+        checkpoint=args.checkpoint,
+        defense=args.defense,
+        defense_checkpoint=args.defense_checkpoint,
+        dae_history=args.dae_history,
+        attack=args.attack,
+        attack_scale=args.attack_scale,
+        attack_targets=args.attack_targets,
+        attack_start=args.attack_start,
+        attack_end=args.attack_end,
+        attack_probability=args.attack_probability,
+        obstacles=args.obstacles,
+        scenario=args.scenario,
+        robots=args.robots,
+        sets=args.sets,
+        cases=args.cases,
+        seed=args.seed,
+        robot_visible=args.robot_visible,
+        case_mode=args.case_mode,
+        per_case=getattr(args, "per_case", False),
+    )
+
+
+def _write_json(path: str, data: dict) -> None:
+    p = Path(path)
+    p.parent.mkdir(parents=True, exist_ok=True)
+    tmp = p.with_name(p.name + ".tmp")
+    tmp.write_text(json.dumps(data, indent=1))
+    os.replace(tmp, p)
+
+
+def _summary(result: dict) -> str:
+    f = lambda m: result[m]["mean"]  # noqa: E731
+    fmt = lambda v, spec=".3f": "n/a" if v is None else format(v, spec)  # noqa: E731
+    return (
+        f"success {fmt(f('success'))}  collision {fmt(f('collision'))}  timeout {fmt(f('timeout'))}  "
+        f"nav_time {fmt(f('nav_time'), '.2f')} s  dec_time {fmt(f('dec_time') * 1e3 if f('dec_time') else None, '.3f')} ms  "
+        f"correction_error {fmt(f('correction_error'))}  attack_strength {fmt(f('attack_strength'))}"
+    )
+
+
+def cmd_evaluate(args) -> int:
+    from .evaluation.protocol import evaluate
+
+    cfg = _eval_config(args)
+    result = evaluate(cfg, progress=not args.quiet)
+    print(_summary(result))
+    if args.json:
+        _write_json(args.json, result)
+    return 0
+
+
+def cmd_render(args) -> int:
+    from .evaluation.planners import make_planner
+    from .evaluation.protocol import make_cases, make_eval_env
+    from .viz.trajectory import plot_trajectory, record_episode
+
+    args.sets, args.cases = 1, args.case + 1
+    cfg = _eval_config(args)
+    policy, mode = make_planner(cfg)
+    env = make_eval_env(cfg, 1, mode)
+    base = getattr(env, "base_env", env)
+    base.queue_cases([make_cases(cfg, 0)[args.case]])
+    traj = record_episode(env, policy)
+    title = f"{cfg.planner} | defense {cfg.defense} | attack {cfg.attack} | case {args.case}: {', '.join(traj.outcome)}"
+    path = plot_trajectory(traj, args.out, title=title)
+    print(f"wrote {path} ({', '.join(traj.outcome)}, {traj.robots.shape[0] - 1} steps)")
+    return 0
+
+
+def cmd_demo(args) -> int:
+    """The README's main job: seeded ORCA-robot episodes, a trajectory PNG and a summary."""
+    from .evaluation.config import EvalConfig
+    from .evaluation.planners import make_planner
+    from .evaluation.protocol import evaluate, make_cases, make_eval_env
+    from .viz.trajectory import plot_trajectory, record_episode
+
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    cfg = EvalConfig(planner="orca", obstacles=(1, 10), sets=1, cases=args.cases, seed=args.seed, per_case=True)
+    result = evaluate(cfg, progress=False)
+    _write_json(str(out / "orca_summary.json"), result)
+    policy, mode = make_planner(cfg)
+    env = make_eval_env(cfg, 1, mode)
+    getattr(env, "base_env", env).queue_cases(make_cases(cfg, 0)[:1])
+    traj = record_episode(env, policy)
+    png = plot_trajectory(traj, out / "orca_trajectory.png", title=f"ORCA robot, seeded case 0: {traj.outcome[0]}")
+    print(f"ORCA robot, {cfg.cases} seeded cases, 1-10 obstacles: {_summary(result)}")
+    print(f"wrote {png} and {out / 'orca_summary.json'}")
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = _Parser(prog="daecrit", description="DAE-Crit-LSTM: robust crowd navigation under position deception attacks")
+    sub = parser.add_subparsers(dest="command", parser_class=_Parser)
+
+    p = sub.add_parser("evaluate", help="run seeded test sets and write metrics JSON")
+    _add_eval_flags(p)
+    p.add_argument("--per-case", action="store_true", help="add each case's outcome to the JSON")
+    p.add_argument("--json", default=None, help="write the result JSON here")
+    p.set_defaults(func=cmd_evaluate)
+
+    p = sub.add_parser("render", help="PNG of one seeded episode")
+    _add_eval_flags(p)
+    p.add_argument("--case", type=int, default=0, help="case index in set 0")
+    p.add_argument("--out", required=True, help="PNG path")
+    p.set_defaults(func=cmd_render)
+
+    p = sub.add_parser("demo", help="the quick-start job: evaluate, plot, summarise")
+    p.add_argument("--out", default="out/demo")
+    p.add_argument("--cases", type=int, default=50)
+    p.add_argument("--seed", type=int, default=0)
+    p.set_defaults(func=cmd_demo)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    warnings.filterwarnings("ignore", category=DeprecationWarning)
+    warnings.filterwarnings("ignore", category=FutureWarning)
+    import torch
+
+    torch.set_num_threads(1)
+    parser = build_parser()
+    try:
+        args = parser.parse_args(argv)
+        if not getattr(args, "command", None):
+            parser.print_help()
+            return 2
+        if getattr(args, "quiet", False) is False and not sys.stderr.isatty():
+            args.quiet = True
+        return args.func(args)
+    except (UserError, ValueError, FileNotFoundError) as err:
+        print(f"daecrit: error: {err}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

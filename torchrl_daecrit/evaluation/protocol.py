@@ -1,0 +1,234 @@
+"""The evaluation protocol (DESIGN.md Sec. 9): seeded test sets, batched episodes, metrics.
+
+A test set is ``cases`` i.i.d. cases ``test_case(seed, set, case)``; all cases of a
+set run at once as one batched env (rows freeze when done). Per set we record
+success / collision / timeout rates, NavTime (mean over successes, s), DecTime
+(mean wall time per robot decision, s), the correction error (mean ``|p_hat -
+p_true|`` over attacked entries and over all entries) and the attack strength
+(mean ``|p_received - p_true|`` over attacked entries); the result holds the mean,
+SD (ddof 1) and per-set values of each.
+"""
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass
+from typing import Callable
+
+import numpy as np
+import torch
+from tensordict import TensorDictBase
+from torchrl.envs import Compose, TransformedEnv
+
+from .. import __version__
+from .. import keys as K
+from ..envs.crowd import CrowdNavEnv
+from ..envs.scenarios import Scenario, crowdnav_case, test_case
+from .config import EvalConfig
+from .planners import make_planner
+
+__all__ = ["SetResult", "run_cases", "make_cases", "make_eval_env", "evaluate", "METRICS", "TIMING_FIELDS"]
+
+METRICS = (
+    "success",
+    "collision",
+    "timeout",
+    "nav_time",
+    "dec_time",
+    "correction_error",
+    "correction_error_all",
+    "attack_strength",
+    "team_success",
+)
+#: Fields that depend on wall-clock time (excluded from determinism checks).
+TIMING_FIELDS = ("dec_time", "wall_time_s")
+
+
+@dataclass
+class SetResult:
+    """Outcomes and accumulated metrics of one batch of cases."""
+
+    outcomes: list  # per case: str (K = 1) or list[str] (one per robot)
+    nav_times: list  # per successful robot, s
+    dec_time: float  # mean s per robot decision
+    corr_err_attacked: tuple[float, int]
+    corr_err_all: tuple[float, int]
+    strength: tuple[float, int]
+    steps: int
+
+    def metrics(self) -> dict[str, float | None]:
+        flat = [o for case in self.outcomes for o in (case if isinstance(case, list) else [case])]
+        n = len(flat)
+        ratio = lambda s, c: (s / c) if c else None  # noqa: E731
+        team = [all(o == "success" for o in (case if isinstance(case, list) else [case])) for case in self.outcomes]
+        return {
+            "success": flat.count("success") / n,
+            "collision": flat.count("collision") / n,
+            "timeout": flat.count("timeout") / n,
+            "nav_time": float(np.mean(self.nav_times)) if self.nav_times else None,
+            "dec_time": self.dec_time,
+            "correction_error": ratio(*self.corr_err_attacked),
+            "correction_error_all": ratio(*self.corr_err_all),
+            "attack_strength": ratio(*self.strength),
+            "team_success": sum(team) / len(team),
+        }
+
+
+def make_cases(cfg: EvalConfig, set_index: int) -> list[Scenario]:
+    """The cases of test set ``set_index`` (a pure function of the config's seed)."""
+    if cfg.case_mode == "crowdnav":
+        lo, hi = cfg.obstacles
+        cases = []
+        for c in range(cfg.cases):
+            i = set_index * cfg.cases + c
+            n = hi if lo == hi else int(np.random.default_rng([cfg.seed, set_index, c]).integers(lo, hi + 1))
+            cases.append(crowdnav_case(i, n, cfg.robots, cfg.scenario))
+        return cases
+    return [test_case(cfg.seed, set_index, c, cfg.obstacles, cfg.robots, cfg.scenario) for c in range(cfg.cases)]
+
+
+def _transforms(cfg: EvalConfig, set_index: int) -> list:
+    seed = (cfg.seed * 1_000_003 + set_index * 7_919 + 17) % (2**31)
+    out = []
+    if cfg.attack != "none":
+        from ..attacks.registry import make_attack
+
+        out.append(
+            make_attack(
+                cfg.attack,
+                scale=cfg.attack_scale,
+                targets=cfg.attack_targets,
+                start=cfg.attack_start,
+                end=cfg.attack_end,
+                probability=cfg.attack_probability,
+                seed=seed,
+            )
+        )
+    if cfg.defense != "none":
+        from ..defenses.registry import make_defense
+
+        kw = {"checkpoint": cfg.defense_checkpoint} if cfg.defense_checkpoint else {}
+        if cfg.defense == "dae":
+            kw["history"] = cfg.dae_history
+        if cfg.defense == "delorean":
+            kw.update(attack_start=cfg.attack_start, attack_end=cfg.attack_end)
+        out.append(make_defense(cfg.defense, **kw))
+    return out
+
+
+def make_eval_env(cfg: EvalConfig, batch: int, action_mode: str, set_index: int = 0):
+    """Base env + (attack, defense) transforms for ``batch`` parallel cases."""
+    base = CrowdNavEnv(
+        batch_size=batch,
+        obstacles=cfg.obstacles,
+        scenario=cfg.scenario,
+        num_robots=cfg.robots,
+        robot_visible=cfg.robot_visible,
+        action_mode=action_mode,
+    )
+    ts = _transforms(cfg, set_index)
+    return TransformedEnv(base, Compose(*ts)) if ts else base
+
+
+def _sum_count(err: torch.Tensor, sel: torch.Tensor) -> tuple[float, int]:
+    sel = sel & torch.isfinite(err)
+    return float(err[sel].double().sum()), int(sel.sum())
+
+
+def run_cases(env, policy: Callable[[TensorDictBase], TensorDictBase], cases: list[Scenario], max_steps: int = 200) -> SetResult:
+    """Run ``cases`` (one per env row) to their ends with ``policy``; collect metrics."""
+    base = env.base_env if isinstance(env, TransformedEnv) else env
+    if len(cases) != base.B:
+        raise ValueError(f"{len(cases)} cases for an env with batch_size {base.B}")
+    base.clear_queue()
+    base.queue_cases(cases)
+    td = env.reset()
+    Kr = base.K
+    shape = (base.B, Kr)
+    finish_time = torch.full(shape, math.nan, dtype=torch.float64)
+    ca, call, st = [0.0, 0], [0.0, 0], [0.0, 0]
+    dec_sum, dec_n, steps = 0.0, 0, 0
+
+    def robot_flags(td):
+        f = lambda k: td[k].reshape(shape)  # noqa: E731
+        return f(K.SUCCESS), f(K.COLLISION), f(K.TIMEOUT)
+
+    for _ in range(max_steps + 1):
+        s, c, t = robot_flags(td)
+        finished = s | c | t
+        newly = finished & torch.isnan(finish_time)
+        finish_time = torch.where(newly, td[K.EPISODE_TIME].reshape(shape).double(), finish_time)
+        active = ~finished
+        if not active.any():
+            break
+        # Correction error and attack strength on the observation the planner acts on.
+        sel = td[K.OBS_MASK].reshape(*shape, -1) & active.unsqueeze(-1)
+        truth = td[K.TRUE_POS].reshape(*shape, -1, 2)
+        est = td[K.OBS_POS].reshape(*shape, -1, 2)
+        received = td.get(K.RECEIVED_POS, td[K.OBS_POS]).reshape(*shape, -1, 2)
+        attacked = td.get(K.ATTACK_MASK, torch.zeros_like(td[K.OBS_MASK])).reshape(*shape, -1) & sel
+        err = torch.linalg.vector_norm(est - truth, dim=-1)
+        for acc, e, m in ((ca, err, attacked), (call, err, sel), (st, torch.linalg.vector_norm(received - truth, dim=-1), attacked)):
+            a, n = _sum_count(e, m)
+            acc[0] += a
+            acc[1] += n
+        t0 = time.perf_counter()
+        with torch.no_grad():
+            td = policy(td)
+        elapsed = time.perf_counter() - t0
+        if K.DECISION_TIME in td.keys():
+            dec_sum += float(td[K.DECISION_TIME].reshape(-1)[0])
+        else:
+            dec_sum += elapsed / (base.B * Kr)
+        dec_n += 1
+        td = env.step(td)["next"]
+        steps += 1
+    s, c, t = robot_flags(td)
+    outcomes, nav = [], []
+    for b in range(base.B):
+        row = []
+        for k in range(Kr):
+            o = "success" if s[b, k] else "collision" if c[b, k] else "timeout"
+            row.append(o)
+            if o == "success":
+                nav.append(float(finish_time[b, k]))
+        outcomes.append(row[0] if Kr == 1 else row)
+    return SetResult(outcomes, nav, dec_sum / max(dec_n, 1), tuple(ca), tuple(call), tuple(st), steps)
+
+
+def _aggregate(per_set: list[dict]) -> dict:
+    out = {}
+    for m in METRICS:
+        vals = [p[m] for p in per_set]
+        finite = [v for v in vals if v is not None]
+        mean = float(np.mean(finite)) if finite else None
+        sd = float(np.std(finite, ddof=1)) if len(finite) > 1 else None
+        out[m] = {"mean": mean, "sd": sd, "per_set": vals}
+    return out
+
+
+def evaluate(cfg: EvalConfig, progress: bool = False, policy=None, action_mode: str | None = None) -> dict:
+    """Run the protocol; return the JSON-ready result (metrics, config, version)."""
+    t0 = time.perf_counter()
+    if policy is None:
+        policy, action_mode = make_planner(cfg)
+    per_set, outcomes = [], []
+    it = range(cfg.sets)
+    if progress:
+        from tqdm import tqdm
+
+        it = tqdm(it, desc=f"evaluate {cfg.planner}/{cfg.defense}/{cfg.attack}", unit="set")
+    steps = 0
+    for s in it:
+        env = make_eval_env(cfg, cfg.cases, action_mode, s)
+        res = run_cases(env, policy, make_cases(cfg, s), cfg.max_steps)
+        per_set.append(res.metrics())
+        outcomes.extend(res.outcomes)
+        steps += res.steps
+    result = _aggregate(per_set)
+    result["config"] = cfg.to_dict()
+    result["version"] = __version__
+    result["wall_time_s"] = time.perf_counter() - t0
+    if cfg.per_case:
+        result["outcomes"] = outcomes
+    return result
