@@ -31,9 +31,15 @@ the action does not change):
 
 Attack and defense bookkeeping (written by transforms, read by evaluation):
 
-``ATTACK_MASK``        ``[*b, N]`` bool  entries the attacks changed at this step
+``ATTACK_MASK``        ``[*b, N]`` bool  entries an attack was *applied* to at this step
+                                         (a delayed obstacle standing still counts);
+                                         composed attacks OR their masks
 ``RECEIVED_POS``       ``[*b, N, 2]``    positions as received, before any defense
 ``DEFENSE_ACTIVE``     ``[*b, N]`` bool  entries a defense replaced (recovery mode)
+
+Attacks and defenses keep per-episode state under their own keys (declared in
+their specs), e.g. ``attack_delay_true_pos_history`` -- which also holds ground
+truth and is equally off limits to planners.
 
 Per-step outcome flags (``[*b, 1]``), written in ``next``:
 ``SUCCESS``, ``COLLISION``, ``TIMEOUT``, ``D_MIN`` (f32, closest boundary
