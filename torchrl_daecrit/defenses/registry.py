@@ -1,0 +1,66 @@
+"""Defense names for CLI flags and recipes: ``make_defense(name, **kw)``.
+
+``--defense none|dae|kalman|ssr|pid_piper|delorean``. Learned defenses load the
+shipped checkpoints in ``checkpoints/`` unless ``checkpoint=`` names another
+file; ``checkpoint=None`` means no checkpoint (Kalman/SSR then use the
+kinematic model A = I, B = dt I; the DAE and PID-Piper need one).
+"""
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+from torchrl_daecrit.defenses.base import NoDefense, PositionDefense
+from torchrl_daecrit.defenses.dae import DAEDefense
+from torchrl_daecrit.defenses.delorean import DeloreanDefense
+from torchrl_daecrit.defenses.kalman import KalmanDefense
+from torchrl_daecrit.defenses.pid_piper import PIDPiperDefense
+from torchrl_daecrit.defenses.ssr import SSRDefense
+
+__all__ = ["DEFENSE_NAMES", "SHIPPED_CHECKPOINTS", "make_defense", "shipped_checkpoint"]
+
+#: Folder of the shipped checkpoints (repository root / checkpoints).
+CHECKPOINT_DIR = Path(__file__).resolve().parents[2] / "checkpoints"
+#: name -> the shipped checkpoint file it loads by default.
+SHIPPED_CHECKPOINTS = {"dae": "dae.pt", "kalman": "ssr.pt", "ssr": "ssr.pt", "pid_piper": "pid_piper.pt"}
+DEFENSE_NAMES = ("none", "dae", "kalman", "ssr", "pid_piper", "delorean")
+_DEFAULT = "shipped"
+
+
+def shipped_checkpoint(name: str) -> Path:
+    """Path of the shipped checkpoint used by defense ``name``."""
+    if name not in SHIPPED_CHECKPOINTS:
+        raise ValueError(f"defense {name!r} has no checkpoint; those with one: {sorted(SHIPPED_CHECKPOINTS)}")
+    return CHECKPOINT_DIR / SHIPPED_CHECKPOINTS[name]
+
+
+def make_defense(name: str, checkpoint: str | Path | None = _DEFAULT, **kwargs: Any) -> PositionDefense:
+    """Builds a defense by name.
+
+    Args:
+        name: one of :data:`DEFENSE_NAMES`.
+        checkpoint: file to load for dae/kalman/ssr/pid_piper (default: the
+            shipped one), or None for none.
+        **kwargs: passed to the defense's constructor (e.g. ``history="recursive"``
+            for the DAE, ``Q=0.05`` for the Kalman filter).
+
+    Raises:
+        ValueError: unknown name (the message lists the valid ones).
+    """
+    if name not in DEFENSE_NAMES:
+        raise ValueError(f"unknown defense {name!r}; valid names: {', '.join(DEFENSE_NAMES)}")
+    if checkpoint == _DEFAULT:
+        checkpoint = shipped_checkpoint(name) if name in SHIPPED_CHECKPOINTS else None
+    if name == "none":
+        return NoDefense(**kwargs)
+    if name == "delorean":
+        return DeloreanDefense(**kwargs)
+    if name == "kalman":
+        return KalmanDefense(**kwargs) if checkpoint is None else KalmanDefense.from_ssr(checkpoint, **kwargs)
+    if name == "ssr":
+        return SSRDefense(**kwargs) if checkpoint is None else SSRDefense.from_checkpoint(checkpoint, **kwargs)
+    if checkpoint is None:
+        raise ValueError(f"defense {name!r} is learned and needs a checkpoint file, got checkpoint=None")
+    if name == "dae":
+        return DAEDefense.from_checkpoint(checkpoint, **kwargs)
+    return PIDPiperDefense.from_checkpoint(checkpoint, **kwargs)
