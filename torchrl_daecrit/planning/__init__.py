@@ -1,1 +1,15 @@
-"""planning."""
+"""Action set, one-step-lookahead policy and epsilon-greedy exploration (DESIGN.md Sec. 4)."""
+from __future__ import annotations
+
+from .actions import holonomic_action_set, num_actions
+from .exploration import EpsilonGreedy, linear_epsilon, with_exploration
+from .lookahead import LookaheadPolicy
+
+__all__ = [
+    "holonomic_action_set",
+    "num_actions",
+    "LookaheadPolicy",
+    "EpsilonGreedy",
+    "linear_epsilon",
+    "with_exploration",
+]
