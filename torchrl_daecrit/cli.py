@@ -146,6 +146,70 @@ def cmd_demo(args) -> int:
     return 0
 
 
+def cmd_train(args) -> int:
+    """Run a recipe: ``daecrit train recipes/crit_lstm_fast.yaml rl.episodes=500 --out runs/x``."""
+    import yaml
+
+    from .training.config import load_recipe
+
+    if args.resume:
+        run_dir = Path(args.resume)
+        saved = run_dir / "config.yaml"
+        if not saved.is_file():
+            raise FileNotFoundError(f"cannot resume: {str(saved)!r} does not exist")
+        cfg = load_recipe(saved, args.overrides)
+    else:
+        recipe = Path(args.recipe)
+        if recipe.is_file() and (yaml.safe_load(recipe.read_text()) or {}).get("stage") == "dae":
+            from .training.dae_fit import main as dae_main
+
+            return dae_main(["--recipe", str(recipe), *args.overrides])
+        cfg = load_recipe(recipe, args.overrides)
+        run_dir = Path(args.out or f"runs/{cfg['name']}")
+    from .training.value_rl import ValueTrainer
+
+    meta = ValueTrainer(cfg, run_dir, quiet=args.quiet, resume=bool(args.resume)).run()
+    fe = meta["final_eval"]
+    print(f"{cfg['name']}: {meta['episodes']} RL episodes; final eval ({fe['cases']} cases): "
+          f"success {fe.get('success')} collision {fe.get('collision')} timeout {fe.get('timeout')}; "
+          f"outputs in {run_dir}")
+    return 0
+
+
+def cmd_reproduce(args) -> int:
+    """``daecrit reproduce table1|...|all [--quick] --out DIR``: tables as Markdown + CSV, figures as PNG."""
+    from .evaluation.reproduce import MissingCheckpoints, ReproduceOptions, reproduce
+
+    flags = [f"--{k.replace('_', '-')} {v}" for k, v in (
+        ("checkpoint_dir", args.checkpoint_dir), ("defense_dir", args.defense_dir), ("seed", args.seed or None),
+        ("sets", args.sets), ("cases", args.cases)) if v is not None]
+    if args.dae_history != "oracle":
+        flags.append(f"--dae-history {args.dae_history}")
+    command = " ".join(["daecrit reproduce", args.experiment, *(["--quick"] if args.quick else []), *flags,
+                        f"--out {args.out}"])
+    opts = ReproduceOptions(
+        out=Path(args.out), quick=args.quick, checkpoint_dir=args.checkpoint_dir, defense_dir=args.defense_dir,
+        dae_history=args.dae_history, seed=args.seed, sets=args.sets, cases=args.cases, executor=args.executor,
+        workers=args.workers, progress=not args.quiet, command=command,
+    )
+    missing = None
+    try:
+        done = reproduce(args.experiment, opts)
+    except MissingCheckpoints as err:
+        done, missing = getattr(err, "done", {}), err
+    for line in opts.log:
+        print(line)
+    for name, res in done.items():
+        if "table" in res:
+            print(res["table"].to_markdown())
+            print(f"wrote {res['markdown']}, {res['csv']}, {res['json']}")
+        else:
+            print(f"wrote {res['png']} and {res['json']}" + (f" (outcomes {res['outcomes']})" if "outcomes" in res else ""))
+    if missing is not None:
+        raise missing
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = _Parser(prog="daecrit", description="DAE-Crit-LSTM: robust crowd navigation under position deception attacks")
     sub = parser.add_subparsers(dest="command", parser_class=_Parser)
@@ -161,6 +225,29 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--case", type=int, default=0, help="case index in set 0")
     p.add_argument("--out", required=True, help="PNG path")
     p.set_defaults(func=cmd_render)
+
+    p = sub.add_parser("train", help="run a training recipe (YAML) with key=value overrides")
+    p.add_argument("recipe", nargs="?", default=None, help="recipes/NAME.yaml (omit with --resume)")
+    p.add_argument("overrides", nargs="*", help="dotted.key=value overrides, e.g. rl.episodes=500")
+    p.add_argument("--out", default=None, help="run directory (default runs/NAME)")
+    p.add_argument("--resume", default=None, help="continue the run in this directory from its last checkpoint")
+    p.add_argument("--quiet", action="store_true", help="no progress bars")
+    p.set_defaults(func=cmd_train)
+
+    p = sub.add_parser("reproduce", help="the paper's Tables I-IV and Figs. 6-7 (Markdown, CSV, PNG)")
+    p.add_argument("experiment", choices=("table1", "table2", "table3", "table4", "fig6", "fig7", "all"))
+    p.add_argument("--quick", action="store_true", help="few sets and cases (minutes); the outputs state the sizes")
+    p.add_argument("--out", required=True, help="output folder (per-cell results under OUT/cells/ are reused)")
+    p.add_argument("--checkpoint-dir", default=None, help="folder of the planner weights (default: checkpoints/)")
+    p.add_argument("--defense-dir", default=None, help="folder of dae.pt, ssr.pt, pid_piper.pt (default: checkpoints/)")
+    p.add_argument("--dae-history", default="oracle", help="DAE history mode: oracle (paper), recursive, received")
+    p.add_argument("--seed", type=int, default=0, help="test-set seed")
+    p.add_argument("--sets", type=int, default=None, help="override the number of test sets of every table")
+    p.add_argument("--cases", type=int, default=None, help="override the cases per set of every table")
+    p.add_argument("--executor", default="local", help="how cells run: local (this process) or processes (a pool)")
+    p.add_argument("--workers", type=int, default=None, help="processes for --executor processes (default: CPUs)")
+    p.add_argument("--quiet", action="store_true", help="no progress bars")
+    p.set_defaults(func=cmd_reproduce)
 
     p = sub.add_parser("demo", help="the quick-start job: evaluate, plot, summarise")
     p.add_argument("--out", default="out/demo")

@@ -1,18 +1,48 @@
-"""Planner factory for evaluation: a name (+ checkpoint) -> (policy, env action mode)."""
+"""Planner factory for evaluation: a name (+ checkpoint) -> (policy, env action mode).
+
+``orca`` is CrowdNav's ORCA robot (velocity actions, safety space 0 as in
+CrowdNav's test.py). Learned planners (``crit_lstm``, ``lstm_rl``, ``sarl``,
+``cadrl``) load a planner checkpoint (``training.checkpoints``): ``--checkpoint``
+if given, else the shipped ``checkpoints/<planner>.pt`` (``dae_<planner>.pt`` with
+``--defense dae``), and act with the one-step lookahead.
+"""
 from __future__ import annotations
+
+from pathlib import Path
 
 from ..envs.orca import OrcaPolicy
 from .config import EvalConfig
 
-__all__ = ["make_planner"]
+__all__ = ["make_planner", "planner_checkpoint", "shipped_planner", "CHECKPOINT_DIR"]
+
+CHECKPOINT_DIR = Path(__file__).resolve().parents[2] / "checkpoints"
+
+
+def shipped_planner(planner: str, defense: str = "none") -> Path:
+    """Path of the shipped weights for ``planner`` (the DAE-trained ones with ``defense="dae"``)."""
+    stem = f"dae_{planner}" if defense == "dae" else planner
+    return CHECKPOINT_DIR / f"{stem}.pt"
+
+
+def planner_checkpoint(cfg: EvalConfig) -> Path | None:
+    """The checkpoint file ``cfg`` loads (``None`` for ``orca``); not checked for existence."""
+    if cfg.planner == "orca":
+        return None
+    return Path(cfg.checkpoint) if cfg.checkpoint else shipped_planner(cfg.planner, cfg.defense)
 
 
 def make_planner(cfg: EvalConfig):
-    """Return ``(policy, action_mode)`` for ``cfg.planner``.
-
-    ``orca`` is CrowdNav's ORCA robot (velocity actions, safety space 0 as in
-    CrowdNav's test.py).
-    """
+    """Return ``(policy, action_mode)`` for ``cfg.planner``."""
     if cfg.planner == "orca":
         return OrcaPolicy(safety_space=0.0), "velocity"
-    raise ValueError(f"planner {cfg.planner!r} needs the learned-planner stack, which is not available yet")
+    from ..planning.lookahead import LookaheadPolicy
+    from ..training.checkpoints import load_planner
+
+    path = planner_checkpoint(cfg)
+    if not path.is_file():
+        hint = "" if cfg.checkpoint else " (the shipped weights; pass --checkpoint PATH or train them with `daecrit train`)"
+        raise FileNotFoundError(f"planner checkpoint not found: {str(path)!r}{hint}")
+    value_net, payload = load_planner(path)
+    if payload["config"]["net"] != cfg.planner:
+        raise ValueError(f"checkpoint {str(path)!r} holds a {payload['config']['net']!r} net, not --planner {cfg.planner!r}")
+    return LookaheadPolicy(value_net), "discrete"

@@ -1,0 +1,7 @@
+# Paper-scale DAE-sarl: as recipes/sarl.yaml with the frozen DAE (checkpoints/dae.pt, oracle
+# history as in the paper's training, Alg. 1 l. 18) in the loop.
+name: dae_sarl
+net: sarl
+env: {obstacles: [1, 10], batch: 32}
+defense: {name: dae, history: oracle}
+rl: {episodes: 30000}

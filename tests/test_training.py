@@ -1,0 +1,186 @@
+"""Training: recipe validation, the TD target, target-network updates, an end-to-end tiny run, kill + resume."""
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+import torch
+from tensordict import TensorDict
+
+from torchrl_daecrit import keys as K
+from torchrl_daecrit.models.registry import make_value_net
+from torchrl_daecrit.training.checkpoints import load_planner, load_train_state
+from torchrl_daecrit.training.config import DEFAULTS, apply_overrides, load_recipe, validate_config
+from torchrl_daecrit.training.imitation import discounted_returns
+from torchrl_daecrit.training.loss import ValueLoss
+
+ROOT = Path(__file__).resolve().parents[1]
+TINY = ROOT / "recipes" / "tiny.yaml"
+
+
+def transition(batch: int, n: int = 3, terminated: bool = True, reward: float = 1.0) -> TensorDict:
+    g = torch.Generator().manual_seed(0)
+    obs = lambda: {  # noqa: E731
+        K.ROBOT_STATE: torch.tensor([0.0, -4.0, 0.0, 0.0, 0.3, 0.0, 4.0, 1.0, 1.57]).expand(batch, 9).clone(),
+        K.OBS_POS: torch.randn(batch, n, 2, generator=g) * 3,
+        K.OBS_VEL: torch.randn(batch, n, 2, generator=g),
+        K.OBS_RADIUS: torch.full((batch, n), 0.3),
+        K.OBS_MASK: torch.ones(batch, n, dtype=torch.bool),
+    }
+    nxt = obs()
+    nxt[K.REWARD] = torch.full((batch, 1), reward)
+    nxt[K.TERMINATED] = torch.full((batch, 1), terminated)
+    return TensorDict({**obs(), "next": nxt}, batch_size=[batch])
+
+
+def test_td_target_of_terminal_step_is_its_reward():
+    loss = ValueLoss(make_value_net("crit_lstm"))
+    td = transition(5, terminated=True, reward=-0.25)
+    assert torch.allclose(loss.td_target(td), torch.full((5, 1), -0.25))
+
+
+def test_td_target_bootstraps_non_terminal_and_truncated_steps():
+    loss = ValueLoss(make_value_net("crit_lstm"))
+    td = transition(4, terminated=False, reward=0.0)
+    with torch.no_grad():
+        # Perturb the target params away from the online ones: the target must use the target net.
+        for p in loss.target_value_network_params.values(True, True):
+            p.add_(0.1)
+    v_next = loss._value(td["next"], loss.target_value_network_params)
+    assert torch.allclose(loss.td_target(td), loss.discount * v_next)
+    assert loss.discount == pytest.approx(0.9 ** 0.25)
+
+
+def test_discounted_returns_match_eq12():
+    r = torch.tensor([0.0, -0.05, 1.0])
+    d = 0.9 ** 0.25
+    assert torch.allclose(discounted_returns(r, d), torch.tensor([-0.05 * d + d * d, -0.05 + d, 1.0]))
+
+
+@pytest.mark.parametrize(
+    "override, needle",
+    [
+        (["rl.episodez=5"], "'rl.episodez'"),
+        (["bogus=1"], "'bogus'"),
+        (["rl.lr=fast"], "'rl.lr'"),
+        (["net=transformer"], "'transformer'"),
+        (["env.obstacles=[5, 2]"], "[5, 2]"),
+        (["rl.eps_start=1.5"], "rl.eps_start"),
+        (["env.batch"], "key=value"),
+    ],
+)
+def test_recipe_errors_name_the_key_and_value(override, needle):
+    with pytest.raises(ValueError) as err:
+        load_recipe(TINY, override)
+    assert needle in str(err.value)
+
+
+def test_unknown_key_in_recipe_file(tmp_path):
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("name: x\nrl: {episodes: 3, gamma: 0.5}\n")
+    with pytest.raises(ValueError, match="'rl.gamma'"):
+        load_recipe(bad)
+
+
+def test_every_shipped_recipe_validates():
+    recipes = sorted((ROOT / "recipes").glob("*.yaml"))
+    assert len(recipes) >= 2
+    import yaml
+
+    for r in recipes:
+        if (yaml.safe_load(r.read_text()) or {}).get("stage") == "dae":
+            continue
+        cfg = load_recipe(r)
+        assert set(cfg) == set(DEFAULTS)
+
+
+def test_overrides_and_defaults_are_paper_values():
+    cfg = validate_config(apply_overrides({}, ["rl.episodes=7"]))
+    assert cfg["rl"]["episodes"] == 7
+    assert cfg["rl"]["batches_per_episode"] == 100 and cfg["rl"]["target_update"] == 50
+    assert cfg["rl"]["eps_start"] == 0.5 and cfg["rl"]["eps_end"] == 0.1 and cfg["rl"]["eps_decay"] == 4000
+    assert cfg["imitation"]["lr"] == 0.01 and cfg["rl"]["lr"] == 0.001 and cfg["rl"]["capacity"] == 100000
+
+
+def test_target_network_copied_every_target_update_episodes(tmp_path):
+    from torchrl_daecrit.training.value_rl import ValueTrainer
+
+    cfg = load_recipe(TINY, ["rl.target_update=3"])
+    tr = ValueTrainer(cfg, tmp_path, quiet=True)
+    online = tr.loss.value_network_params
+    target = tr.loss.target_value_network_params
+    copies = []
+    for step in range(1, 10):
+        with torch.no_grad():
+            for p in online.values(True, True):
+                p.add_(0.01)
+        tr.updater.step()
+        same = all(torch.equal(a, b) for a, b in zip(online.values(True, True), target.values(True, True)))
+        copies.append(same)
+    assert copies == [False, False, True] * 3
+
+
+def _train(args, **kw):
+    env = dict(os.environ, OMP_NUM_THREADS="1")
+    return subprocess.run([sys.executable, "-m", "torchrl_daecrit.cli", "train", *args], env=env,
+                          capture_output=True, text=True, **kw)
+
+
+def test_tiny_recipe_runs_end_to_end(tmp_path):
+    out = tmp_path / "run"
+    proc = _train([str(TINY), "--out", str(out), "--quiet"], timeout=300)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    assert list((out / "tb").glob("events.out.tfevents.*"))
+    assert (out / "config.yaml").is_file() and load_recipe(out / "config.yaml")["name"] == "tiny"
+    net, payload = load_planner(out / "planner.pt")
+    assert payload["config"]["net"] == "crit_lstm"
+    meta = json.loads((out / "metrics.json").read_text())
+    assert meta["episodes"] >= 16 and meta["updates"] > 0 and meta["il_counts"]
+    assert 0.0 <= meta["final_eval"]["success"] <= 1.0
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    ea = EventAccumulator(str(out / "tb"))
+    ea.Reload()
+    tags = set(ea.Tags()["scalars"])
+    assert {"il/loss", "train/loss", "train/success", "train/epsilon", "train/episodes_per_s", "val/success"} <= tags
+
+
+def test_sigkill_then_resume_continues_from_checkpoint(tmp_path):
+    out = tmp_path / "run"
+    args = [str(TINY), "rl.episodes=400", "checkpoint.every=8", "validation.every=0", "--out", str(out), "--quiet"]
+    env = dict(os.environ, OMP_NUM_THREADS="1")
+    proc = subprocess.Popen([sys.executable, "-m", "torchrl_daecrit.cli", "train", *args], env=env,
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    state_file = out / "train_state.pt"
+    deadline = time.time() + 240
+    saved = 0
+    try:
+        while time.time() < deadline:
+            if state_file.exists():
+                try:
+                    saved = load_train_state(state_file)["state"]["episodes"]
+                except (ValueError, RuntimeError):
+                    saved = 0  # being replaced right now
+                if saved >= 16:
+                    break
+            time.sleep(0.2)
+        assert saved >= 16, "no RL checkpoint appeared in time"
+        proc.send_signal(signal.SIGKILL)
+        proc.wait(timeout=30)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    at_kill = load_train_state(state_file)["state"]["episodes"]
+    assert at_kill < 400
+    res = _train(["--resume", str(out), "rl.episodes=" + str(at_kill + 8), "--quiet"], timeout=300)
+    assert res.returncode == 0, res.stderr[-2000:]
+    meta = json.loads((out / "metrics.json").read_text())
+    assert meta["resumed_from_episode"] == at_kill
+    assert meta["episodes"] >= at_kill + 8
+    assert "final_eval" in meta and meta["final_eval"]["success"] is not None

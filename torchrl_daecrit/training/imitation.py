@@ -1,0 +1,125 @@
+"""Imitation stage (Algorithm 1 l. 9-10): ORCA demonstrations and the value pre-fit.
+
+The ORCA robot (safety space 0.15, CrowdNav's ``il_policy``) runs seeded training
+episodes in a batched env; every step becomes a transition ``(s_t, r_t, s_{t+1},
+terminated)`` with the discounted Monte-Carlo return ``sum_t' gamma^((t'-t) dt
+v_pref) r_t'`` (Eq. 12) as ``value_target``. Only episodes that end in success
+or collision are kept (timeouts are dropped, as in CrowdNav). The value net is
+then fitted with SGD (momentum 0.9) on MSE for ``epochs`` passes.
+"""
+from __future__ import annotations
+
+from typing import Callable
+
+import torch
+from tensordict import TensorDict, TensorDictBase
+
+from .. import keys as K
+from ..envs.orca import OrcaPolicy
+from .loss import OBS_KEYS, VALUE_TARGET, ValueLoss
+
+__all__ = ["collect_demonstrations", "discounted_returns", "fit_imitation", "episode_transitions"]
+
+
+def discounted_returns(rewards: torch.Tensor, discount: float) -> torch.Tensor:
+    """``G_t = sum_{t' >= t} discount^(t'-t) r_t'`` along the last dim."""
+    out = torch.zeros_like(rewards)
+    g = torch.zeros_like(rewards[..., 0])
+    for t in range(rewards.shape[-1] - 1, -1, -1):
+        g = rewards[..., t] + discount * g
+        out[..., t] = g
+    return out
+
+
+def episode_transitions(steps: list[TensorDictBase], row: int, length: int) -> TensorDictBase:
+    """Stack the first ``length`` transitions of env row ``row`` from per-step tds."""
+    obs = [s.get("obs")[row] for s in steps[:length]]
+    nxt = [s.get("next")[row] for s in steps[:length]]
+    td = torch.stack(obs, 0)
+    td.set("next", torch.stack(nxt, 0))
+    return td
+
+
+def collect_demonstrations(
+    env,
+    episodes: int,
+    safety_space: float = 0.15,
+    discount: float = 0.9 ** 0.25,
+    progress: Callable[[int], None] | None = None,
+) -> tuple[TensorDictBase, dict]:
+    """Run ``episodes`` ORCA-robot episodes; return kept transitions and outcome counts.
+
+    ``env`` is a (possibly transformed, e.g. DAE in the loop) ``CrowdNavEnv`` with
+    ``action_mode="velocity"``; its seeded training stream supplies the episodes,
+    ``B = env.batch_size`` at a time (the surplus of the last batch is dropped).
+    """
+    policy = OrcaPolicy(safety_space=safety_space)
+    B = int(env.batch_size[0])
+    kept: list[TensorDictBase] = []
+    counts = {"success": 0, "collision": 0, "timeout": 0}
+    done_eps = 0
+    while done_eps < episodes:
+        use = min(B, episodes - done_eps)
+        td = env.reset()
+        steps: list[TensorDictBase] = []
+        lengths = torch.zeros(B, dtype=torch.long)
+        finished = torch.zeros(B, dtype=torch.bool)
+        while not finished.all():
+            obs = td.select(*OBS_KEYS).clone()
+            td = policy(td)
+            out = env.step(td)["next"]
+            nxt = out.select(*OBS_KEYS, K.REWARD, K.TERMINATED, K.TRUNCATED, K.SUCCESS, K.COLLISION, K.TIMEOUT)
+            steps.append(TensorDict({"obs": obs, "next": nxt.clone()}, batch_size=[B]))
+            lengths += (~finished).long()
+            finished = out[K.DONE].reshape(B)
+            td = out
+        for b in range(use):
+            last = steps[lengths[b] - 1]["next"][b]
+            outcome = "success" if last[K.SUCCESS].item() else "collision" if last[K.COLLISION].item() else "timeout"
+            counts[outcome] += 1
+            if outcome == "timeout":
+                continue
+            tr = episode_transitions(steps, b, int(lengths[b]))
+            rewards = tr["next", K.REWARD].reshape(-1)
+            tr.set(VALUE_TARGET, discounted_returns(rewards, discount).reshape(-1, 1))
+            kept.append(tr)
+        done_eps += use
+        if progress is not None:
+            progress(use)
+    data = torch.cat(kept, 0) if kept else TensorDict({}, batch_size=[0])
+    return data, counts
+
+
+def fit_imitation(
+    loss: ValueLoss,
+    data: TensorDictBase,
+    epochs: int,
+    lr: float = 0.01,
+    batch_size: int = 100,
+    momentum: float = 0.9,
+    generator: torch.Generator | None = None,
+    log: Callable[[int, float], None] | None = None,
+) -> list[float]:
+    """``epochs`` passes of SGD on the MC targets; returns the mean loss per epoch."""
+    n = data.shape[0]
+    if n == 0 or epochs == 0:
+        return []
+    params = list(loss.value_network_params.values(True, True))
+    opt = torch.optim.SGD(params, lr=lr, momentum=momentum)
+    history = []
+    for epoch in range(epochs):
+        perm = torch.randperm(n, generator=generator)
+        total, count = 0.0, 0
+        for i in range(0, n, batch_size):
+            batch = data[perm[i : i + batch_size]]
+            out = loss(batch.select(*OBS_KEYS, VALUE_TARGET))
+            opt.zero_grad()
+            out["loss_value"].backward()
+            opt.step()
+            total += float(out["loss_value"].detach()) * batch.shape[0]
+            count += batch.shape[0]
+        history.append(total / count)
+        if log is not None:
+            log(epoch, history[-1])
+    return history
+
