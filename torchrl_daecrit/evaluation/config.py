@@ -82,6 +82,13 @@ class EvalConfig:
 
     def validate(self) -> None:
         _choice("planner", self.planner, PLANNERS)
+        from ..attacks.registry import ATTACKS
+
+        _choice("attack", self.attack, tuple(ATTACKS))
+        if self.defense != "none":  # the defenses package imports filterpy (slow): only when needed
+            from ..defenses.registry import DEFENSE_NAMES
+
+            _choice("defense", self.defense, DEFENSE_NAMES)
         _choice("dae_history", self.dae_history, DAE_HISTORIES)
         _choice("scenario", self.scenario, SCENARIOS)
         _choice("case_mode", self.case_mode, CASE_MODES)
@@ -100,13 +107,15 @@ class EvalConfig:
             raise ValueError(f"attack_probability={self.attack_probability!r} must be within [0, 1]")
         if self.attack_scale is not None and not float(self.attack_scale) >= 0:
             raise ValueError(f"attack_scale={self.attack_scale!r} must be >= 0")
-        if isinstance(self.attack_targets, str) and self.attack_targets != "all":
+        if isinstance(self.attack_targets, str) and self.attack_targets not in ("all", "nearest"):
             try:
                 self.attack_targets = int(self.attack_targets)
             except ValueError:
-                raise ValueError(f"attack_targets={self.attack_targets!r} must be 'all' or a positive integer") from None
+                raise ValueError(
+                    f"attack_targets={self.attack_targets!r} must be 'all', 'nearest' or a positive integer"
+                ) from None
         if isinstance(self.attack_targets, int) and self.attack_targets < 1:
-            raise ValueError(f"attack_targets={self.attack_targets!r} must be 'all' or a positive integer")
+            raise ValueError(f"attack_targets={self.attack_targets!r} must be 'all', 'nearest' or a positive integer")
 
     def to_dict(self) -> dict:
         d = dataclasses.asdict(self)

@@ -1,12 +1,19 @@
 """The evaluation protocol (DESIGN.md Sec. 9): seeded test sets, batched episodes, metrics.
 
 A test set is ``cases`` i.i.d. cases ``test_case(seed, set, case)``; all cases of a
-set run at once as one batched env (rows freeze when done). Per set we record
+set run at once as one batched env (rows freeze when done; the planner is only
+called on the rows that still have an active robot). Per set we record
 success / collision / timeout rates, NavTime (mean over successes, s), DecTime
 (mean wall time per robot decision, s), the correction error (mean ``|p_hat -
 p_true|`` over attacked entries and over all entries) and the attack strength
 (mean ``|p_received - p_true|`` over attacked entries); the result holds the mean,
 SD (ddof 1) and per-set values of each.
+
+Multi-robot runs (``robots = K > 1``, the paper's Algorithm 2): every robot has its
+own attacked view and its own defense state (the transforms act per ``[B, K]``
+row); ``success``/``collision``/``timeout`` are rates over all robot episodes,
+``team_success`` the rate of cases where all K robots reach their goals, and
+``per_robot`` gives each robot's own rates.
 """
 from __future__ import annotations
 
@@ -27,7 +34,19 @@ from ..envs.scenarios import Scenario, crowdnav_case, test_case
 from .config import EvalConfig
 from .planners import make_planner
 
-__all__ = ["SetResult", "run_cases", "make_cases", "make_eval_env", "evaluate", "METRICS", "TIMING_FIELDS"]
+__all__ = [
+    "SetResult",
+    "run_cases",
+    "make_cases",
+    "make_eval_env",
+    "evaluate",
+    "evaluate_set",
+    "aggregate_sets",
+    "preflight",
+    "METRICS",
+    "PER_ROBOT_METRICS",
+    "TIMING_FIELDS",
+]
 
 METRICS = (
     "success",
@@ -40,8 +59,14 @@ METRICS = (
     "attack_strength",
     "team_success",
 )
+#: Outcome rates also reported per robot (``per_robot`` in the JSON).
+PER_ROBOT_METRICS = ("success", "collision", "timeout")
 #: Fields that depend on wall-clock time (excluded from determinism checks).
 TIMING_FIELDS = ("dec_time", "wall_time_s")
+
+
+def _as_list(case) -> list:
+    return case if isinstance(case, list) else [case]
 
 
 @dataclass
@@ -57,10 +82,10 @@ class SetResult:
     steps: int
 
     def metrics(self) -> dict[str, float | None]:
-        flat = [o for case in self.outcomes for o in (case if isinstance(case, list) else [case])]
+        flat = [o for case in self.outcomes for o in _as_list(case)]
         n = len(flat)
         ratio = lambda s, c: (s / c) if c else None  # noqa: E731
-        team = [all(o == "success" for o in (case if isinstance(case, list) else [case])) for case in self.outcomes]
+        team = [all(o == "success" for o in _as_list(case)) for case in self.outcomes]
         return {
             "success": flat.count("success") / n,
             "collision": flat.count("collision") / n,
@@ -71,6 +96,14 @@ class SetResult:
             "correction_error_all": ratio(*self.corr_err_all),
             "attack_strength": ratio(*self.strength),
             "team_success": sum(team) / len(team),
+        }
+
+    def per_robot(self) -> dict[str, list[float]]:
+        """``{"success": [K rates], "collision": [...], "timeout": [...]}`` over this set's cases."""
+        rows = [_as_list(case) for case in self.outcomes]
+        k = len(rows[0]) if rows else 0
+        return {
+            m: [sum(r[i] == m for r in rows) / len(rows) for i in range(k)] for m in PER_ROBOT_METRICS
         }
 
 
@@ -130,9 +163,42 @@ def make_eval_env(cfg: EvalConfig, batch: int, action_mode: str, set_index: int 
     return TransformedEnv(base, Compose(*ts)) if ts else base
 
 
+def preflight(cfg: EvalConfig):
+    """Build the planner and one small env of ``cfg`` (no episode is run).
+
+    Surfaces every configuration error (unknown names, missing or mismatched
+    checkpoints, attack parameters the attack does not take) before any work
+    starts. Returns ``(policy, action_mode)``.
+    """
+    policy, action_mode = make_planner(cfg)
+    make_eval_env(cfg, 1, action_mode, 0)
+    return policy, action_mode
+
+
 def _sum_count(err: torch.Tensor, sel: torch.Tensor) -> tuple[float, int]:
     sel = sel & torch.isfinite(err)
     return float(err[sel].double().sum()), int(sel.sum())
+
+
+def _act(policy, td: TensorDictBase, rows_active: torch.Tensor) -> tuple[TensorDictBase, float | None]:
+    """Call ``policy`` on the rows with an active robot only; finished rows get a zero action.
+
+    The env ignores the actions of finished robots and every planner here acts
+    row by row, so skipping finished rows changes no action. Returns the
+    tensordict with ``ACTION`` set and the policy's own ``DECISION_TIME`` (s per
+    robot row) if it reports one.
+    """
+    every = bool(rows_active.all())
+    idx = None if every else rows_active.nonzero().flatten()
+    sub = policy(td if every else td[idx])
+    dec = float(sub.get(K.DECISION_TIME).reshape(-1)[0]) if K.DECISION_TIME in sub.keys() else None
+    if every:
+        return sub, dec
+    act = sub.get(K.ACTION)
+    full = torch.zeros((td.batch_size[0], *act.shape[1:]), dtype=act.dtype, device=act.device)
+    full[idx] = act
+    td.set(K.ACTION, full)
+    return td, dec
 
 
 def run_cases(env, policy: Callable[[TensorDictBase], TensorDictBase], cases: list[Scenario], max_steps: int = 200) -> SetResult:
@@ -172,14 +238,13 @@ def run_cases(env, policy: Callable[[TensorDictBase], TensorDictBase], cases: li
             a, n = _sum_count(e, m)
             acc[0] += a
             acc[1] += n
+        rows_active = active.any(-1)
+        n_rows = int(rows_active.sum())
         t0 = time.perf_counter()
         with torch.no_grad():
-            td = policy(td)
+            td, dec = _act(policy, td, rows_active)
         elapsed = time.perf_counter() - t0
-        if K.DECISION_TIME in td.keys():
-            dec_sum += float(td[K.DECISION_TIME].reshape(-1)[0])
-        else:
-            dec_sum += elapsed / (base.B * Kr)
+        dec_sum += dec if dec is not None else elapsed / (n_rows * Kr)
         dec_n += 1
         td = env.step(td)["next"]
         steps += 1
@@ -196,36 +261,76 @@ def run_cases(env, policy: Callable[[TensorDictBase], TensorDictBase], cases: li
     return SetResult(outcomes, nav, dec_sum / max(dec_n, 1), tuple(ca), tuple(call), tuple(st), steps)
 
 
-def _aggregate(per_set: list[dict]) -> dict:
+def evaluate_set(cfg: EvalConfig, set_index: int, policy=None, action_mode: str | None = None) -> dict:
+    """Run test set ``set_index`` of ``cfg``; a JSON-ready dict of that set alone.
+
+    Returns ``{"metrics": {METRICS -> value}, "per_robot": {...: [K]}, "outcomes":
+    [...], "nav_times": [s per successful robot episode], "steps": int,
+    "episodes": int, "wall_time_s": float}``.
+    """
+    if not (isinstance(set_index, int) and set_index >= 0):
+        raise ValueError(f"set_index={set_index!r} must be an integer >= 0")
+    t0 = time.perf_counter()
+    if policy is None:
+        policy, action_mode = make_planner(cfg)
+    env = make_eval_env(cfg, cfg.cases, action_mode, set_index)
+    res = run_cases(env, policy, make_cases(cfg, set_index), cfg.max_steps)
+    return {
+        "metrics": res.metrics(),
+        "per_robot": res.per_robot(),
+        "outcomes": res.outcomes,
+        "nav_times": res.nav_times,
+        "steps": res.steps,
+        "episodes": cfg.cases * cfg.robots,
+        "wall_time_s": time.perf_counter() - t0,
+    }
+
+
+def _mean_sd(vals: list) -> tuple[float | None, float | None]:
+    finite = [v for v in vals if v is not None]
+    mean = float(np.mean(finite)) if finite else None
+    sd = float(np.std(finite, ddof=1)) if len(finite) > 1 else None
+    return mean, sd
+
+
+def aggregate_sets(sets: list[dict]) -> dict:
+    """Mean, SD (ddof 1) and per-set values of every metric; a pure function of its input.
+
+    ``sets`` holds one ``{"metrics": ..., "per_robot": ...}`` dict per test set
+    (:func:`evaluate_set` output or a cell result), in set order.
+    """
     out = {}
     for m in METRICS:
-        vals = [p[m] for p in per_set]
-        finite = [v for v in vals if v is not None]
-        mean = float(np.mean(finite)) if finite else None
-        sd = float(np.std(finite, ddof=1)) if len(finite) > 1 else None
+        vals = [s["metrics"][m] for s in sets]
+        mean, sd = _mean_sd(vals)
         out[m] = {"mean": mean, "sd": sd, "per_set": vals}
+    per_robot = {}
+    if sets and all("per_robot" in s for s in sets):
+        k = len(sets[0]["per_robot"][PER_ROBOT_METRICS[0]])
+        for m in PER_ROBOT_METRICS:
+            per_set = [s["per_robot"][m] for s in sets]
+            stats = [_mean_sd([p[i] for p in per_set]) for i in range(k)]
+            per_robot[m] = {"mean": [a for a, _ in stats], "sd": [b for _, b in stats], "per_set": per_set}
+    out["per_robot"] = per_robot
     return out
 
 
 def evaluate(cfg: EvalConfig, progress: bool = False, policy=None, action_mode: str | None = None) -> dict:
-    """Run the protocol; return the JSON-ready result (metrics, config, version)."""
+    """Run the protocol; return the JSON-ready result (metrics, per_robot, config, version)."""
     t0 = time.perf_counter()
     if policy is None:
         policy, action_mode = make_planner(cfg)
-    per_set, outcomes = [], []
+    sets, outcomes = [], []
     it = range(cfg.sets)
     if progress:
         from tqdm import tqdm
 
         it = tqdm(it, desc=f"evaluate {cfg.planner}/{cfg.defense}/{cfg.attack}", unit="set")
-    steps = 0
     for s in it:
-        env = make_eval_env(cfg, cfg.cases, action_mode, s)
-        res = run_cases(env, policy, make_cases(cfg, s), cfg.max_steps)
-        per_set.append(res.metrics())
-        outcomes.extend(res.outcomes)
-        steps += res.steps
-    result = _aggregate(per_set)
+        r = evaluate_set(cfg, s, policy, action_mode)
+        sets.append(r)
+        outcomes.extend(r["outcomes"])
+    result = aggregate_sets(sets)
     result["config"] = cfg.to_dict()
     result["version"] = __version__
     result["wall_time_s"] = time.perf_counter() - t0

@@ -18,7 +18,7 @@ import torch  # noqa: E402
 
 from .. import keys as K  # noqa: E402
 
-__all__ = ["Trajectory", "record_episode", "plot_trajectory"]
+__all__ = ["Trajectory", "record_episode", "plot_trajectory", "draw_trajectory"]
 
 
 @dataclass
@@ -31,6 +31,10 @@ class Trajectory:
     obstacle_goals: np.ndarray
     outcome: list[str] = field(default_factory=list)
     received: np.ndarray | None = None  # received obstacle positions of robot 0 [T+1, N, 2]
+    #: Robot 0's view of the real obstacles [T+1, M, 2]: ``sent`` as received (after any
+    #: attack, before any defense), ``seen`` as the planner got it (after the defense).
+    sent: np.ndarray | None = None
+    seen: np.ndarray | None = None
 
 
 def record_episode(env, policy, max_steps: int = 200) -> Trajectory:
@@ -41,15 +45,22 @@ def record_episode(env, policy, max_steps: int = 200) -> Trajectory:
     """
     base = getattr(env, "base_env", env)
     td = env.reset()
-    robots, obstacles, received = [], [], []
+    robots, obstacles, received, sent, seen = [], [], [], [], []
     mask = base.true_state()["obstacle_mask"][0].numpy()
+    others = base.K - 1  # robot 0 sees the other robots first, then the obstacles
+
+    def view0(x):
+        x = (x[0, 0] if x.dim() == 4 else x[0]).detach()
+        return x.numpy().copy()
 
     def snap(td):
         st = base.true_state()
         robots.append(st["robot_pos"][0].numpy().copy())
         obstacles.append(st["obstacle_pos"][0][torch.from_numpy(mask)].numpy().copy())
-        pos = td[K.OBS_POS]
-        received.append((pos[0, 0] if pos.dim() == 4 else pos[0]).detach().numpy().copy())
+        pos = view0(td[K.OBS_POS])
+        received.append(pos)
+        seen.append(pos[others:][mask])
+        sent.append(view0(td.get(K.RECEIVED_POS, td[K.OBS_POS]))[others:][mask])
 
     snap(td)
     for _ in range(max_steps):
@@ -67,20 +78,44 @@ def record_episode(env, policy, max_steps: int = 200) -> Trajectory:
         obstacle_goals=st["obstacle_goal"][0][torch.from_numpy(mask)].numpy(),
         outcome=outcome,
         received=np.stack(received),
+        sent=np.stack(sent),
+        seen=np.stack(seen),
     )
 
 
-def plot_trajectory(traj: Trajectory, path: str | Path, title: str = "", every: int = 4, radius: float = 0.3) -> Path:
-    """Write a PNG of the episode; returns the path."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig, ax = plt.subplots(figsize=(5.5, 5.5))
+def draw_trajectory(
+    ax,
+    traj: Trajectory,
+    title: str = "",
+    every: int = 4,
+    radius: float = 0.3,
+    show_sent: bool = False,
+    legend: bool = True,
+) -> None:
+    """Draw one episode on a matplotlib axis (Fig. 7 style).
+
+    Robots: circles every ``every`` steps, filled at the end; obstacles: solid
+    lines, goals as crosses; a red cross marks a collision. ``show_sent`` adds
+    the positions robot 0 received for each obstacle where they differ from the
+    truth (attacked) as faint dots and, where a defense then changed them, what
+    the planner saw as small open squares.
+    """
     colors = plt.cm.tab10(np.linspace(0, 1, 10))
     T = traj.robots.shape[0]
     for j in range(traj.obstacles.shape[1]):
         c = colors[(j + 1) % 10]
         ax.plot(traj.obstacles[:, j, 0], traj.obstacles[:, j, 1], "-", color=c, lw=1.2, label=f"obstacle {j + 1}")
         ax.plot(*traj.obstacle_goals[j], "x", color=c, ms=6)
+        if show_sent and traj.sent is not None and j < traj.sent.shape[1]:
+            off = np.linalg.norm(traj.sent[:, j] - traj.obstacles[:, j], axis=-1) > 1e-6
+            if off.any():
+                ax.plot(traj.sent[off, j, 0], traj.sent[off, j, 1], ".", color=c, ms=3, alpha=0.45,
+                        label="received (attacked)" if j == 0 else None)
+            if traj.seen is not None:
+                fixed = off & (np.linalg.norm(traj.seen[:, j] - traj.sent[:, j], axis=-1) > 1e-6)
+                if fixed.any():
+                    ax.plot(traj.seen[fixed, j, 0], traj.seen[fixed, j, 1], "s", color=c, ms=2.5, mfc="none",
+                            mew=0.5, alpha=0.7, label="defended" if j == 0 else None)
     for k in range(traj.robots.shape[1]):
         rc = "black" if k == 0 else colors[(k + 5) % 10]
         for t in range(0, T, every):
@@ -97,7 +132,16 @@ def plot_trajectory(traj: Trajectory, path: str | Path, title: str = "", every: 
     ax.set_xlabel("x (m)")
     ax.set_ylabel("y (m)")
     ax.set_title(title or f"outcome: {', '.join(traj.outcome)}", fontsize=9)
-    ax.legend(fontsize=6, loc="upper right")
+    if legend:
+        ax.legend(fontsize=6, loc="upper right")
+
+
+def plot_trajectory(traj: Trajectory, path: str | Path, title: str = "", every: int = 4, radius: float = 0.3) -> Path:
+    """Write a PNG of the episode; returns the path."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig, ax = plt.subplots(figsize=(5.5, 5.5))
+    draw_trajectory(ax, traj, title, every, radius)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)

@@ -1,0 +1,251 @@
+"""Evaluation cells and the executors that run them (DESIGN.md Sec. 9).
+
+A **cell** is one test set of one configuration: a plain, picklable dict with the
+:class:`~torchrl_daecrit.evaluation.config.EvalConfig` fields (``sets`` left
+out), the set index ``set`` and the SHA-256 of every weight file it loads. Its
+**result** is a plain JSON dict (:func:`run_cell`): the per-set metrics of that
+test set, a pure function of the cell except for the timing fields.
+
+:func:`run_cells` runs a list of cells through an executor (``"local"``: a plain
+loop in this process with a progress bar; ``"processes"``: a local process pool,
+one torch thread per worker; a distributed executor can be added to
+:data:`EXECUTORS` behind the same call). With ``cells_dir`` every result is
+written atomically to ``cells_dir/<key>.json`` as soon as it is done, and cells
+whose file already exists (same cell) are read back instead of re-run, so an
+interrupted reproduction resumes where it stopped. The key hashes the cell
+without the file paths, so moving the weights does not invalidate results but
+retraining them does.
+"""
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import json
+import os
+import tempfile
+from pathlib import Path
+from typing import Callable, Iterable
+
+from .. import __version__
+from .config import EvalConfig
+
+__all__ = [
+    "EXECUTORS",
+    "cell_config",
+    "cell_key",
+    "file_sha256",
+    "make_cell",
+    "pending_cells",
+    "run_cell",
+    "run_cells",
+]
+
+#: EvalConfig fields that are not part of a cell (a cell is one set; no per-case dump switch).
+_NOT_IN_CELL = ("sets", "per_case", "extra")
+#: Cell fields left out of the key (paths: the SHA-256 fields identify the files).
+_PATH_FIELDS = ("checkpoint", "defense_checkpoint")
+
+
+def file_sha256(path: str | os.PathLike | None) -> str | None:
+    """SHA-256 hex digest of a file, or ``None`` for ``None`` or a missing file."""
+    if path is None or not Path(path).is_file():
+        return None
+    h = hashlib.sha256()
+    with open(path, "rb") as fh:
+        for block in iter(lambda: fh.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()
+
+
+def _defense_file(cfg: EvalConfig) -> Path | None:
+    if cfg.defense == "none":
+        return None
+    if cfg.defense_checkpoint:
+        return Path(cfg.defense_checkpoint)
+    from ..defenses.registry import SHIPPED_CHECKPOINTS, shipped_checkpoint
+
+    return shipped_checkpoint(cfg.defense) if cfg.defense in SHIPPED_CHECKPOINTS else None
+
+
+def make_cell(cfg: EvalConfig, set_index: int) -> dict:
+    """The cell for test set ``set_index`` of ``cfg`` (a plain JSON-able dict)."""
+    from .planners import planner_checkpoint
+
+    if not (isinstance(set_index, int) and not isinstance(set_index, bool) and set_index >= 0):
+        raise ValueError(f"set_index={set_index!r} must be an integer >= 0")
+    d = cfg.to_dict()
+    for k in _NOT_IN_CELL:
+        d.pop(k, None)
+    ckpt = planner_checkpoint(cfg)
+    d["checkpoint"] = None if ckpt is None else str(ckpt)
+    dfile = _defense_file(cfg)
+    d["defense_checkpoint"] = None if dfile is None else str(dfile)
+    d["checkpoint_sha256"] = file_sha256(ckpt)
+    d["defense_checkpoint_sha256"] = file_sha256(dfile)
+    d["set"] = set_index
+    return d
+
+
+def cell_config(cell: dict) -> EvalConfig:
+    """The one-set :class:`EvalConfig` of a cell (validated)."""
+    names = {f.name for f in dataclasses.fields(EvalConfig)}
+    kw = {k: v for k, v in cell.items() if k in names and k not in _NOT_IN_CELL}
+    if isinstance(kw.get("obstacles"), list):
+        kw["obstacles"] = tuple(kw["obstacles"])
+    return EvalConfig(sets=1, **kw)
+
+
+def cell_key(cell: dict) -> str:
+    """Stable 20-hex-digit key of a cell (its content without the file paths)."""
+    content = {k: v for k, v in cell.items() if k not in _PATH_FIELDS}
+    return hashlib.sha256(json.dumps(content, sort_keys=True).encode()).hexdigest()[:20]
+
+
+def _check_weights(cell: dict) -> None:
+    for path_key in _PATH_FIELDS:
+        path = cell.get(path_key)
+        want = cell.get(f"{path_key}_sha256")
+        if path is not None and want is not None and file_sha256(path) != want:
+            raise ValueError(f"{path_key} {path!r} changed since the cell was made (SHA-256 differs); rebuild the cells")
+
+
+def run_cell(cell: dict, policy_cache: dict | None = None) -> dict:
+    """Run one cell; returns its JSON result (a pure function of the cell except timing).
+
+    Args:
+        cell: from :func:`make_cell`.
+        policy_cache: optional dict reused across calls to keep loaded planners.
+    """
+    from .planners import make_planner
+    from .protocol import evaluate_set
+
+    cfg = cell_config(cell)
+    _check_weights(cell)
+    ident = (cfg.planner, cell.get("checkpoint"), cell.get("checkpoint_sha256"))
+    if policy_cache is not None and ident in policy_cache:
+        policy, mode = policy_cache[ident]
+    else:
+        policy, mode = make_planner(cfg)
+        if policy_cache is not None:
+            policy_cache[ident] = (policy, mode)
+    res = evaluate_set(cfg, int(cell["set"]), policy, mode)
+    return {"key": cell_key(cell), "cell": dict(cell), "version": __version__, **res}
+
+
+def _write_atomic(path: Path, data: dict) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    try:
+        with os.fdopen(fd, "w") as fh:
+            json.dump(data, fh)
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+
+
+def _read_done(cells_dir: Path | None, cell: dict) -> dict | None:
+    if cells_dir is None:
+        return None
+    path = Path(cells_dir) / f"{cell_key(cell)}.json"
+    try:
+        data = json.loads(path.read_text())
+    except (OSError, ValueError):
+        return None
+    stored = {k: v for k, v in data.get("cell", {}).items() if k not in _PATH_FIELDS}
+    return data if stored == {k: v for k, v in cell.items() if k not in _PATH_FIELDS} else None
+
+
+def pending_cells(cells: Iterable[dict], cells_dir: str | os.PathLike | None) -> list[int]:
+    """Indices of the cells that have no finished result in ``cells_dir``."""
+    return [i for i, c in enumerate(cells) if _read_done(None if cells_dir is None else Path(cells_dir), c) is None]
+
+
+def _run_local(cells: list[dict], on_result: Callable[[int, dict], None], progress: bool, desc: str,
+               workers: int | None = None) -> None:
+    it = range(len(cells))
+    if progress:
+        from tqdm import tqdm
+
+        it = tqdm(it, desc=desc, unit="cell")
+    cache: dict = {}
+    for i in it:
+        on_result(i, run_cell(cells[i], cache))
+
+
+_WORKER_CACHE: dict = {}
+
+
+def _worker_init() -> None:
+    import torch
+
+    torch.set_num_threads(1)
+
+
+def _worker_run(cell: dict) -> dict:
+    return run_cell(cell, _WORKER_CACHE)
+
+
+def _run_processes(cells: list[dict], on_result: Callable[[int, dict], None], progress: bool, desc: str,
+                   workers: int | None = None) -> None:
+    """Cells in a pool of ``workers`` processes (default: one per CPU), one torch thread each."""
+    import multiprocessing as mp
+    from concurrent.futures import ProcessPoolExecutor, as_completed
+
+    n = max(1, min(workers or os.cpu_count() or 1, len(cells)))
+    bar = None
+    if progress:
+        from tqdm import tqdm
+
+        bar = tqdm(total=len(cells), desc=desc, unit="cell")
+    with ProcessPoolExecutor(n, mp_context=mp.get_context("spawn"), initializer=_worker_init) as pool:
+        futures = {pool.submit(_worker_run, c): i for i, c in enumerate(cells)}
+        for fut in as_completed(futures):
+            on_result(futures[fut], fut.result())
+            if bar is not None:
+                bar.update()
+    if bar is not None:
+        bar.close()
+
+
+#: name -> ``fn(cells, on_result(i, result), progress, desc, workers)``; each result is passed on
+#: as soon as it is done. ``local``: this process, in order; ``processes``: a local process pool.
+EXECUTORS: dict[str, Callable] = {"local": _run_local, "processes": _run_processes}
+
+
+def run_cells(
+    cells: list[dict],
+    executor: str = "local",
+    cells_dir: str | os.PathLike | None = None,
+    progress: bool = False,
+    desc: str = "cells",
+    workers: int | None = None,
+) -> list[dict]:
+    """Run ``cells``; returns their results in the order of ``cells``.
+
+    Args:
+        cells: from :func:`make_cell`.
+        executor: one of :data:`EXECUTORS`.
+        cells_dir: folder of the per-cell result files (finished cells found
+            there are not re-run; new results are written there atomically), or
+            ``None`` to keep nothing.
+        progress: show a progress bar.
+        desc: label of the progress bar.
+        workers: processes of the ``processes`` executor (default: one per CPU).
+    """
+    if executor not in EXECUTORS:
+        raise ValueError(f"unknown executor {executor!r}; valid: {', '.join(EXECUTORS)}")
+    folder = None if cells_dir is None else Path(cells_dir)
+    results: list[dict | None] = [_read_done(folder, c) for c in cells]
+    todo = [i for i, r in enumerate(results) if r is None]
+
+    def on_result(j: int, res: dict) -> None:
+        i = todo[j]
+        results[i] = res
+        if folder is not None:
+            _write_atomic(folder / f"{res['key']}.json", res)
+
+    if todo:
+        EXECUTORS[executor]([cells[i] for i in todo], on_result, progress, desc, workers)
+    return results  # type: ignore[return-value]
