@@ -87,9 +87,16 @@ def test_render_writes_png(tmp_path):
     assert out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
 
-def test_demo_writes_png_and_summary(tmp_path, capsys):
-    assert main(["demo", "--out", str(tmp_path), "--cases", "10"]) == 0
-    assert (tmp_path / "orca_trajectory.png").stat().st_size > 1000
-    summary = json.loads((tmp_path / "orca_summary.json").read_text())
-    assert 0 <= summary["success"]["mean"] <= 1
-    assert "success" in capsys.readouterr().out
+def test_demo_uses_shipped_weights_and_writes_table_and_figures(tmp_path, capsys):
+    from torchrl_daecrit.evaluation.planners import shipped_planner
+
+    for planner, defense in (("crit_lstm", "none"), ("crit_lstm", "dae")):
+        if not shipped_planner(planner, defense).is_file():
+            pytest.skip(f"shipped weights {shipped_planner(planner, defense)} not present")
+    assert main(["demo", "--out", str(tmp_path), "--sets", "1", "--cases", "6"]) == 0
+    out = capsys.readouterr().out
+    assert "DAE-Crit-LSTM" in out and "Crit-LSTM" in out
+    pngs = list(tmp_path.rglob("*.png"))
+    assert any("fig6" in p.name for p in pngs) and any("fig7" in p.name for p in pngs)
+    assert all(p.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" for p in pngs)
+    assert list(tmp_path.rglob("table1*.md")) and list(tmp_path.rglob("table1*.csv"))
