@@ -151,9 +151,22 @@ def test_tiny_recipe_runs_end_to_end(tmp_path):
     assert {"il/loss", "train/loss", "train/success", "train/epsilon", "train/episodes_per_s", "val/success"} <= tags
 
 
+def _logged_episodes(tb_dir: Path) -> int:
+    """Largest episode a run logged to TensorBoard (train/* scalars are logged every batch, before the checkpoint)."""
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    ea = EventAccumulator(str(tb_dir))
+    ea.Reload()
+    if "train/episodes_per_s" not in ea.Tags()["scalars"]:
+        return 0
+    return max(e.step for e in ea.Scalars("train/episodes_per_s"))
+
+
 def test_sigkill_then_resume_continues_from_checkpoint(tmp_path):
+    """SIGKILL mid-run, then `--resume`: at most one checkpoint interval is lost, the run finishes and reports."""
     out = tmp_path / "run"
-    args = [str(TINY), "rl.episodes=400", "checkpoint.every=8", "validation.every=0", "--out", str(out), "--quiet"]
+    every = 8
+    args = [str(TINY), "rl.episodes=400", f"checkpoint.every={every}", "validation.every=0", "--out", str(out), "--quiet"]
     env = dict(os.environ, OMP_NUM_THREADS="1")
     proc = subprocess.Popen([sys.executable, "-m", "torchrl_daecrit.cli", "train", *args], env=env,
                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
@@ -176,11 +189,26 @@ def test_sigkill_then_resume_continues_from_checkpoint(tmp_path):
     finally:
         if proc.poll() is None:
             proc.kill()
-    at_kill = load_train_state(state_file)["state"]["episodes"]
-    assert at_kill < 400
-    res = _train(["--resume", str(out), "rl.episodes=" + str(at_kill + 8), "--quiet"], timeout=300)
+    assert proc.returncode == -signal.SIGKILL
+    at_kill = load_train_state(state_file)["state"]["episodes"]  # the atomic write left a whole file
+    assert saved <= at_kill < 400 and at_kill % every == 0
+    # Work lost = episodes the killed process had finished (and logged) beyond its last checkpoint.
+    logged = _logged_episodes(out / "tb")
+    assert logged >= saved, "the killed run's TensorBoard log shows no progress: the loss bound is not checked"
+    assert logged - at_kill <= every, f"killed at episode >= {logged}, last checkpoint {at_kill}: more than one interval lost"
+
+    # `--resume DIR key=value`: the override applies (argparse would otherwise read it as RECIPE).
+    res = _train(["--resume", str(out), f"rl.episodes={at_kill + every}", "--quiet"], timeout=300)
     assert res.returncode == 0, res.stderr[-2000:]
     meta = json.loads((out / "metrics.json").read_text())
     assert meta["resumed_from_episode"] == at_kill
-    assert meta["episodes"] >= at_kill + 8
-    assert "final_eval" in meta and meta["final_eval"]["success"] is not None
+    assert meta["episodes"] == at_kill + every
+    final = meta["final_eval"]
+    assert final["cases"] == 4 and all(final[m] is not None for m in ("success", "collision", "timeout"))
+    assert final["success"] + final["collision"] + final["timeout"] == pytest.approx(1.0)
+    # ... and printed: the final metrics are reported on stdout too
+    assert f"{at_kill + every} RL episodes; final eval (4 cases): success {final['success']}" in res.stdout
+    done = load_train_state(state_file)["state"]
+    assert done["phase"] == "done" and done["episodes"] == at_kill + every
+    net, payload = load_planner(out / "planner.pt")
+    assert payload["meta"]["resumed_from_episode"] == at_kill

@@ -8,7 +8,6 @@ never a traceback. Cells or seeds that still fail after their retries are listed
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import sys
 import warnings
@@ -182,9 +181,11 @@ def _check_ray_flags(args, executors: tuple[str, ...]) -> None:
         raise UserError(f"--workers {args.workers} sizes a local Ray runtime; the cluster at --ray-address "
                         f"{args.ray_address!r} has its own CPUs")
     if args.executor == "ray":
-        from .ray_runtime import require_ray
+        from .ray_runtime import check_reachable, require_ray
 
         require_ray()  # a clear error naming the extra before any work
+        if args.ray_address is not None:
+            check_reachable(args.ray_address)
 
 
 def _train_seeds(args) -> int:

@@ -156,6 +156,8 @@ def nearest_to_robot(robot_state: torch.Tensor, true_pos: torch.Tensor, mask: to
 
     NaN/inf distances rank last; the robot position is ``ROBOT_STATE[..., :2]``.
     """
+    if mask.shape[-1] == 0:  # no obstacle rows
+        return torch.zeros_like(mask)
     d = torch.linalg.vector_norm(true_pos - robot_state[..., None, K.RS_PX : K.RS_PY + 1], dim=-1)
     big = torch.finfo(d.dtype).max
     d = torch.where(mask, d.nan_to_num(nan=big, posinf=big), torch.full_like(d, math.inf))

@@ -23,6 +23,8 @@ def nearest_other(true_pos: torch.Tensor, mask: torch.Tensor) -> tuple[torch.Ten
         Non-finite distances rank after every finite one.
     """
     n = true_pos.shape[-2]
+    if n == 0:  # no obstacle rows at all: nothing to copy from
+        return torch.zeros(mask.shape, dtype=torch.int64, device=mask.device), torch.zeros_like(mask)
     d = torch.linalg.vector_norm(true_pos.unsqueeze(-2) - true_pos.unsqueeze(-3), dim=-1)  # [*b, N, N]
     eye = torch.eye(n, dtype=torch.bool, device=true_pos.device)
     valid = mask.unsqueeze(-2) & ~eye  # candidate k for row j

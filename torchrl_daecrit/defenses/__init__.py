@@ -2,13 +2,14 @@
 
 Swap in one line: ``defense=KalmanDefense()`` instead of
 ``defense=DAEDefense.from_checkpoint("checkpoints/dae.pt")``, or by name with
-:func:`make_defense` (``none|dae|kalman|ssr|pid_piper|delorean``).
+:func:`make_defense` (``none|dae|kalman|ssr|pid_piper|delorean|deployable``).
 """
 from __future__ import annotations
 
 from torchrl_daecrit.defenses.base import DefenseInput, NoDefense, PositionDefense
 from torchrl_daecrit.defenses.dae import DAE, DAEDefense, dae_loss
 from torchrl_daecrit.defenses.delorean import DeloreanDefense
+from torchrl_daecrit.defenses.deployable import DeadReckoningModel, GatedDeadReckoning
 from torchrl_daecrit.defenses.kalman import KalmanDefense
 from torchrl_daecrit.defenses.pid_piper import PIDPiperDefense, PIDPiperLSTM
 from torchrl_daecrit.defenses.registry import DEFENSE_NAMES, make_defense, shipped_checkpoint
@@ -17,9 +18,11 @@ from torchrl_daecrit.defenses.ssr import SSRDefense, SSRModel
 __all__ = [
     "DAE",
     "DAEDefense",
+    "DeadReckoningModel",
     "DEFENSE_NAMES",
     "DefenseInput",
     "DeloreanDefense",
+    "GatedDeadReckoning",
     "KalmanDefense",
     "NoDefense",
     "PIDPiperDefense",

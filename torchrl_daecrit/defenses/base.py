@@ -51,7 +51,7 @@ class DefenseInput:
         received: the received positions, unmodified (may hold NaN/inf).
         pos: the received positions with invalid entries replaced by zeros.
         valid: ``[*b, N]`` bool, real entry with a finite, bounded position.
-        vel: received velocities, non-finite values replaced by zeros.
+        vel: received velocities, non-finite or huge (``> max_speed``) values replaced by zeros.
         mask: ``[*b, N]`` bool, real entries (False for padding).
         t: ``[*b, N]`` int64, the step index of this observation.
         td: the observation tensordict (for oracle keys).
@@ -84,6 +84,9 @@ class PositionDefense(Transform):
     """
 
     default_prefix: str = "defense"
+    #: Received velocity components beyond this (m/s) are treated like NaN (replaced by 0),
+    #: so a hostile 1e30 m/s cannot drive predictions, residuals or filter moments to inf.
+    max_speed: float = 1e3
     #: Extra observation keys read (ground-truth oracles must be listed here).
     oracle_keys: tuple[str, ...] = ()
 
@@ -134,7 +137,7 @@ class PositionDefense(Transform):
         received = td.get(keys.OBS_POS)
         mask = td.get(keys.OBS_MASK).to(torch.bool)
         vel = td.get(keys.OBS_VEL)
-        vel = torch.where(torch.isfinite(vel), vel, torch.zeros_like(vel))
+        vel = torch.where(torch.isfinite(vel) & (vel.abs() <= self.max_speed), vel, torch.zeros_like(vel))
         finite = torch.isfinite(received).all(-1) & (received.abs() <= self.max_abs).all(-1)
         valid = mask & finite
         pos = torch.where(valid.unsqueeze(-1), received, torch.zeros_like(received))

@@ -1,8 +1,8 @@
 """Defense names for CLI flags and recipes: ``make_defense(name, **kw)``.
 
-``--defense none|dae|kalman|ssr|pid_piper|delorean``. Learned defenses load the
+``--defense none|dae|kalman|ssr|pid_piper|delorean|deployable``. Learned defenses load the
 shipped checkpoints in ``checkpoints/`` unless ``checkpoint=`` names another
-file; ``checkpoint=None`` means no checkpoint (Kalman/SSR then use the
+file; ``checkpoint=None`` means no checkpoint (Kalman/SSR/deployable then use the
 kinematic model A = I, B = dt I; the DAE and PID-Piper need one).
 """
 from __future__ import annotations
@@ -13,6 +13,7 @@ from typing import Any
 from torchrl_daecrit.defenses.base import NoDefense, PositionDefense
 from torchrl_daecrit.defenses.dae import DAEDefense
 from torchrl_daecrit.defenses.delorean import DeloreanDefense
+from torchrl_daecrit.defenses.deployable import GatedDeadReckoning
 from torchrl_daecrit.defenses.kalman import KalmanDefense
 from torchrl_daecrit.defenses.pid_piper import PIDPiperDefense
 from torchrl_daecrit.defenses.ssr import SSRDefense
@@ -22,8 +23,9 @@ __all__ = ["DEFENSE_NAMES", "SHIPPED_CHECKPOINTS", "make_defense", "shipped_chec
 #: Folder of the shipped checkpoints (repository root / checkpoints).
 CHECKPOINT_DIR = Path(__file__).resolve().parents[2] / "checkpoints"
 #: name -> the shipped checkpoint file it loads by default.
-SHIPPED_CHECKPOINTS = {"dae": "dae.pt", "kalman": "ssr.pt", "ssr": "ssr.pt", "pid_piper": "pid_piper.pt"}
-DEFENSE_NAMES = ("none", "dae", "kalman", "ssr", "pid_piper", "delorean")
+SHIPPED_CHECKPOINTS = {"dae": "dae.pt", "kalman": "ssr.pt", "ssr": "ssr.pt", "pid_piper": "pid_piper.pt",
+                       "deployable": "deployable.pt"}
+DEFENSE_NAMES = ("none", "dae", "kalman", "ssr", "pid_piper", "delorean", "deployable")
 _DEFAULT = "shipped"
 
 
@@ -39,7 +41,7 @@ def make_defense(name: str, checkpoint: str | Path | None = _DEFAULT, **kwargs: 
 
     Args:
         name: one of :data:`DEFENSE_NAMES`.
-        checkpoint: file to load for dae/kalman/ssr/pid_piper (default: the
+        checkpoint: file to load for dae/kalman/ssr/pid_piper/deployable (default: the
             shipped one), or None for none.
         **kwargs: passed to the defense's constructor (e.g. ``history="recursive"``
             for the DAE, ``Q=0.05`` for the Kalman filter).
@@ -59,6 +61,10 @@ def make_defense(name: str, checkpoint: str | Path | None = _DEFAULT, **kwargs: 
         return KalmanDefense(**kwargs) if checkpoint is None else KalmanDefense.from_ssr(checkpoint, **kwargs)
     if name == "ssr":
         return SSRDefense(**kwargs) if checkpoint is None else SSRDefense.from_checkpoint(checkpoint, **kwargs)
+    if name == "deployable":
+        if checkpoint is None:
+            return GatedDeadReckoning(**kwargs)
+        return GatedDeadReckoning.from_checkpoint(checkpoint, **kwargs)
     if checkpoint is None:
         raise ValueError(f"defense {name!r} is learned and needs a checkpoint file, got checkpoint=None")
     if name == "dae":

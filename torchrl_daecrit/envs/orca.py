@@ -110,7 +110,8 @@ class OrcaPolicy(TensorDictModuleBase):
     (positions, velocities), obstacles with preferred velocity 0, the robot with
     the goal rule, all radii padded by ``0.01 + safety_space``, and returns the
     robot's new velocity as the action (use the env with ``action_mode="velocity"``).
-    Non-finite obstacle rows are ignored; positions are clamped to +/-1e4 m.
+    Non-finite obstacle rows are ignored; positions are clamped to +/-1e4 m; the returned
+    velocity is rescaled to at most ``v_pref`` (RVO2 can exceed it when agents overlap).
     """
 
     in_keys = [K.ROBOT_STATE, K.OBS_POS, K.OBS_VEL, K.OBS_RADIUS, K.OBS_MASK]
@@ -125,11 +126,11 @@ class OrcaPolicy(TensorDictModuleBase):
     def velocities(self, robot_state: torch.Tensor, pos, vel, radius, mask) -> torch.Tensor:
         batch_shape = robot_state.shape[:-1]
         rs = robot_state.reshape(-1, robot_state.shape[-1]).double()
-        n = pos.shape[-2]
-        pos = pos.reshape(-1, n, 2).double()
-        vel = vel.reshape(-1, n, 2).double()
-        radius = radius.reshape(-1, n).double()
-        ok = mask.reshape(-1, n) & torch.isfinite(pos).all(-1) & torch.isfinite(vel).all(-1) & torch.isfinite(radius)
+        rows, n = rs.shape[0], pos.shape[-2]  # explicit row count: n may be 0 (no obstacles)
+        pos = pos.reshape(rows, n, 2).double()
+        vel = vel.reshape(rows, n, 2).double()
+        radius = radius.reshape(rows, n).double()
+        ok = mask.reshape(rows, n) & torch.isfinite(pos).all(-1) & torch.isfinite(vel).all(-1) & torch.isfinite(radius)
         pos = pos.nan_to_num(0.0).clamp(-1e4, 1e4)
         vel = vel.nan_to_num(0.0).clamp(-1e2, 1e2)
         pref = preferred_velocity(rs[:, K.RS_PX : K.RS_PY + 1], rs[:, K.RS_GX : K.RS_GY + 1])
@@ -152,7 +153,13 @@ class OrcaPolicy(TensorDictModuleBase):
             sim.do_step()
             v0 = sim.get_agent_velocity(0)
             out.append((v0.x, v0.y))
-        return torch.tensor(out, dtype=torch.float32).reshape(*batch_shape, 2)
+        vel = torch.tensor(out, dtype=torch.float64).reshape(rows, 2)
+        # RVO2 can return more than max speed when received agents overlap the robot (infeasible
+        # half-planes); rescale to v_pref as the env does, so the action stays inside its spec.
+        speed = torch.linalg.vector_norm(vel, dim=-1, keepdim=True)
+        v_pref = rs[:, K.RS_VPREF : K.RS_VPREF + 1]
+        vel = torch.where(speed > v_pref, vel * (v_pref / speed.clamp_min(1e-12)), vel)
+        return vel.to(torch.float32).reshape(*batch_shape, 2)
 
     def forward(self, td: TensorDictBase) -> TensorDictBase:
         td.set(

@@ -2,16 +2,38 @@
 from __future__ import annotations
 
 import dataclasses
+import math
 from dataclasses import dataclass, field
 from typing import Any
 
 from ..envs.crowd import MAX_OBSTACLES
 from ..envs.scenarios import CASE_MODES, SCENARIOS
 
-__all__ = ["EvalConfig", "PLANNERS", "DAE_HISTORIES", "parse_obstacle_range"]
+__all__ = ["EvalConfig", "PLANNERS", "DAE_HISTORIES", "SCENE_CAPACITY", "check_scene_capacity", "parse_obstacle_range"]
 
 PLANNERS = ("orca", "crit_lstm", "lstm_rl", "sarl", "cadrl")
 DAE_HISTORIES = ("oracle", "recursive", "received")
+#: Most agents besides robot 0 (other robots + obstacles) a scenario can place.
+#: Circle crossing's rejection sampling (radius 4, separation 0.8 m) failed on
+#: 2/60 seeded cases with 22 agents and 0/60 with 21 (measured); 20 keeps a margin.
+SCENE_CAPACITY = {"circle_crossing": 20, "square_crossing": MAX_OBSTACLES}
+#: Defenses that read a checkpoint file (``defense_checkpoint`` is meaningless for the others).
+_DEFENSES_WITHOUT_CHECKPOINT = ("none", "delorean")
+
+
+def check_scene_capacity(scenario: str, obstacles_hi: int, robots: int = 1, what: str | None = None) -> None:
+    """ValueError unless ``robots - 1 + obstacles_hi`` agents fit the scenario (:data:`SCENE_CAPACITY`).
+
+    ``what`` names the offending setting in the message (default ``obstacles``/``robots``).
+    """
+    cap = SCENE_CAPACITY.get(scenario)
+    n = robots - 1 + obstacles_hi
+    if cap is not None and n > cap:
+        what = what or f"obstacles up to {obstacles_hi} with robots={robots}"
+        raise ValueError(
+            f"{what} puts up to {n} other agents in scenario {scenario!r}, which places at most {cap}; "
+            f"use fewer (or scenario 'square_crossing', up to {SCENE_CAPACITY['square_crossing']})"
+        )
 
 
 def parse_obstacle_range(text: str | tuple[int, int] | list[int]) -> tuple[int, int]:
@@ -44,6 +66,22 @@ def _choice(key: str, value: Any, allowed) -> None:
 def _int_at_least(key: str, value: Any, low: int) -> None:
     if not isinstance(value, int) or isinstance(value, bool) or value < low:
         raise ValueError(f"{key}={value!r} must be an integer >= {low}")
+
+
+def _number(key: str, value: Any) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise ValueError(f"{key}={value!r} must be a number")
+    return float(value)
+
+
+def _bool(key: str, value: Any) -> None:
+    if not isinstance(value, bool):
+        raise ValueError(f"{key}={value!r} must be true or false")
+
+
+def _path_or_none(key: str, value: Any) -> None:
+    if value is not None and not (isinstance(value, str) and value) and not hasattr(value, "__fspath__"):
+        raise ValueError(f"{key}={value!r} must be a file path or None")
 
 
 @dataclass
@@ -103,10 +141,31 @@ class EvalConfig:
             _int_at_least("attack_end", self.attack_end, 0)
             if self.attack_end < self.attack_start:
                 raise ValueError(f"attack_end={self.attack_end} is before attack_start={self.attack_start}")
-        if not (0.0 <= float(self.attack_probability) <= 1.0):
+        if not (0.0 <= _number("attack_probability", self.attack_probability) <= 1.0):
             raise ValueError(f"attack_probability={self.attack_probability!r} must be within [0, 1]")
-        if self.attack_scale is not None and not float(self.attack_scale) >= 0:
-            raise ValueError(f"attack_scale={self.attack_scale!r} must be >= 0")
+        if self.attack_scale is not None:
+            from ..attacks.registry import SCALE_ARG
+
+            if not (_number("attack_scale", self.attack_scale) >= 0 and math.isfinite(self.attack_scale)):
+                raise ValueError(f"attack_scale={self.attack_scale!r} must be a finite number >= 0")
+            if self.attack not in SCALE_ARG:
+                raise ValueError(
+                    f"attack_scale={self.attack_scale!r} is not allowed with attack={self.attack!r}; "
+                    f"only {', '.join(sorted(SCALE_ARG))} take a scale"
+                )
+        _bool("robot_visible", self.robot_visible)
+        _bool("per_case", self.per_case)
+        if not isinstance(self.extra, dict):
+            raise ValueError(f"extra={self.extra!r} must be a mapping")
+        _path_or_none("checkpoint", self.checkpoint)
+        _path_or_none("defense_checkpoint", self.defense_checkpoint)
+        if self.checkpoint is not None and self.planner == "orca":
+            raise ValueError(f"checkpoint={str(self.checkpoint)!r} is not used by planner 'orca'; "
+                             f"only the learned planners ({', '.join(PLANNERS[1:])}) load one")
+        if self.defense_checkpoint is not None and self.defense in _DEFENSES_WITHOUT_CHECKPOINT:
+            raise ValueError(f"defense_checkpoint={str(self.defense_checkpoint)!r} is not used by defense "
+                             f"{self.defense!r}; only defenses with weights load one")
+        check_scene_capacity(self.scenario, self.obstacles[1], self.robots)
         if isinstance(self.attack_targets, str) and self.attack_targets not in ("all", "nearest"):
             try:
                 self.attack_targets = int(self.attack_targets)

@@ -8,13 +8,16 @@ test set, a pure function of the cell except for the timing fields.
 
 :func:`run_cells` runs a list of cells through an executor (``"local"``: a plain
 loop in this process with a progress bar; ``"processes"``: a local process pool,
-one torch thread per worker; a distributed executor can be added to
-:data:`EXECUTORS` behind the same call). With ``cells_dir`` every result is
+one torch thread per worker; ``"ray"``: one Ray task per cell, on a local Ray
+runtime or a cluster, :mod:`.ray_executor`, with the optional ``distributed``
+extra). With ``cells_dir`` every result is
 written atomically to ``cells_dir/<key>.json`` as soon as it is done, and cells
 whose file already exists (same cell) are read back instead of re-run, so an
 interrupted reproduction resumes where it stopped. The key hashes the cell
 without the file paths, so moving the weights does not invalidate results but
-retraining them does.
+retraining them does. An executor that reports failed cells (``ray``: after
+its retries) makes :func:`run_cells` raise :class:`CellsFailed` once every other
+cell is done and written.
 """
 from __future__ import annotations
 
@@ -31,6 +34,7 @@ from .config import EvalConfig
 
 __all__ = [
     "EXECUTORS",
+    "CellsFailed",
     "cell_config",
     "cell_key",
     "file_sha256",
@@ -209,9 +213,54 @@ def _run_processes(cells: list[dict], on_result: Callable[[int, dict], None], pr
         bar.close()
 
 
-#: name -> ``fn(cells, on_result(i, result), progress, desc, workers)``; each result is passed on
-#: as soon as it is done. ``local``: this process, in order; ``processes``: a local process pool.
-EXECUTORS: dict[str, Callable] = {"local": _run_local, "processes": _run_processes}
+def _run_ray(cells: list[dict], on_result: Callable[[int, dict], None], progress: bool, desc: str,
+             workers: int | None = None, **options) -> list:
+    """Cells as Ray tasks (:func:`.ray_executor.run_ray`; ray is imported only here)."""
+    from ..ray_runtime import require_ray
+
+    require_ray()
+    from .ray_executor import run_ray
+
+    return run_ray(cells, on_result, progress, desc, workers, **options)
+
+
+#: name -> ``fn(cells, on_result(i, result), progress, desc, workers, **options)``; each result is
+#: passed on as soon as it is done; ``fn`` may return failures ``[(i, error, detail)]``.
+#: ``local``: this process, in order; ``processes``: a local process pool; ``ray``: Ray tasks.
+EXECUTORS: dict[str, Callable] = {"local": _run_local, "processes": _run_processes, "ray": _run_ray}
+#: Keyword options only the ``ray`` executor takes (see :func:`run_cells`).
+_RAY_OPTIONS = ("ray_address", "max_retries", "cell_fn")
+
+
+class CellsFailed(RuntimeError):
+    """Some cells still failed after their retries; the others are done (and written).
+
+    Attributes:
+        failures: one dict per failed cell, in cell order: ``index``, ``key``,
+            ``cell``, ``error`` (one line), ``detail`` (full text).
+        results: the results in cell order, ``None`` for the failed cells.
+    """
+
+    def __init__(self, failures: list[dict], results: list[dict | None]):
+        self.failures, self.results = failures, results
+        done = sum(r is not None for r in results)
+        super().__init__(f"{len(failures)} of {len(results)} cells failed ({done} done); "
+                         + "; ".join(f"{f['key']}: {f['error']}" for f in failures))
+
+    def report(self) -> str:
+        """Human-readable lines: which cells failed and why."""
+        lines = [f"{len(self.failures)} of {len(self.results)} cells failed after their retries "
+                 f"({sum(r is not None for r in self.results)} done and kept):"]
+        for f in self.failures:
+            c = f["cell"]
+            what = (f"planner={c.get('planner')} defense={c.get('defense')} attack={c.get('attack')} "
+                    f"obstacles={c.get('obstacles')} seed={c.get('seed')} set={c.get('set')}")
+            lines.append(f"  {f['key']} ({what}): {f['error']}")
+        return "\n".join(lines)
+
+    def to_dict(self) -> dict:
+        return {"failed": len(self.failures), "cells": len(self.results),
+                "done": sum(r is not None for r in self.results), "failures": self.failures}
 
 
 def run_cells(
@@ -221,6 +270,7 @@ def run_cells(
     progress: bool = False,
     desc: str = "cells",
     workers: int | None = None,
+    **options,
 ) -> list[dict]:
     """Run ``cells``; returns their results in the order of ``cells``.
 
@@ -232,10 +282,25 @@ def run_cells(
             ``None`` to keep nothing.
         progress: show a progress bar.
         desc: label of the progress bar.
-        workers: processes of the ``processes`` executor (default: one per CPU).
+        workers: processes of the ``processes`` executor, CPUs of the local
+            runtime of the ``ray`` executor (default: one per CPU).
+        **options: ``ray`` executor only: ``ray_address`` (a cluster's address;
+            default a local runtime), ``max_retries`` (default 2) and ``cell_fn``
+            (see :func:`.ray_executor.run_ray`).
+
+    Raises:
+        CellsFailed: cells that failed after their retries (the others are done).
     """
     if executor not in EXECUTORS:
         raise ValueError(f"unknown executor {executor!r}; valid: {', '.join(EXECUTORS)}")
+    unknown = [k for k in options if k not in _RAY_OPTIONS]
+    if unknown:
+        raise ValueError(f"unknown run_cells option(s) {unknown}; valid: {', '.join(_RAY_OPTIONS)}")
+    if executor != "ray":
+        given = [k for k, v in options.items() if v is not None]
+        if given:
+            raise ValueError(f"{', '.join(given)} only apply to executor='ray', not {executor!r}")
+        options = {}
     folder = None if cells_dir is None else Path(cells_dir)
     results: list[dict | None] = [_read_done(folder, c) for c in cells]
     todo = [i for i, r in enumerate(results) if r is None]
@@ -246,6 +311,12 @@ def run_cells(
         if folder is not None:
             _write_atomic(folder / f"{res['key']}.json", res)
 
+    failed = []
     if todo:
-        EXECUTORS[executor]([cells[i] for i in todo], on_result, progress, desc, workers)
+        opts = {k: v for k, v in options.items() if v is not None}
+        failed = EXECUTORS[executor]([cells[i] for i in todo], on_result, progress, desc, workers, **opts) or []
+    if failed:
+        failures = [{"index": todo[j], "key": cell_key(cells[todo[j]]), "cell": dict(cells[todo[j]]),
+                     "error": err, "detail": detail} for j, err, detail in failed]
+        raise CellsFailed(failures, results)
     return results  # type: ignore[return-value]

@@ -90,7 +90,10 @@ class ReproduceOptions:
         seed: test-set seed (test cases are disjoint from training episodes for every seed).
         sets, cases: override the sizes of every table.
         executor: :data:`~.executors.EXECUTORS` name.
-        workers: processes of the ``processes`` executor (default: one per CPU).
+        workers: processes of the ``processes`` executor, CPUs of a local Ray
+            runtime for ``ray`` (default: one per CPU).
+        ray_address: ``ray`` executor: a running cluster's address (default: a local runtime).
+        max_retries: ``ray`` executor: retries of a failed cell task.
         progress: progress bars.
         command: the command line, recorded in the outputs.
     """
@@ -105,6 +108,8 @@ class ReproduceOptions:
     cases: int | None = None
     executor: str = "local"
     workers: int | None = None
+    ray_address: str | None = None
+    max_retries: int = 2
     progress: bool = False
     command: str = ""
     log: list = field(default_factory=list)
@@ -123,9 +128,11 @@ class ReproduceOptions:
 
         if self.executor not in EXECUTORS:
             raise ValueError(f"executor={self.executor!r} is not allowed; valid: {', '.join(EXECUTORS)}")
-        for name in ("sets", "cases", "seed", "workers"):
+        if self.ray_address is not None and self.executor != "ray":
+            raise ValueError(f"ray_address={self.ray_address!r} needs executor 'ray', not {self.executor!r}")
+        for name in ("sets", "cases", "seed", "workers", "max_retries"):
             v = getattr(self, name)
-            low = 0 if name == "seed" else 1
+            low = 0 if name in ("seed", "max_retries") else 1
             if v is not None and (not isinstance(v, int) or isinstance(v, bool) or v < low):
                 raise ValueError(f"{name}={v!r} must be an integer >= {low}")
 
@@ -289,8 +296,9 @@ def _run_rows(name: str, rows: list[dict], opts: ReproduceOptions) -> tuple[list
     todo = len(pending_cells(cells, cells_dir))
     opts.log.append(f"{name}: {len(cells)} cells ({len(cells) - todo} already done)")
     t0 = time.perf_counter()
+    ray_opts = {"ray_address": opts.ray_address, "max_retries": opts.max_retries} if opts.executor == "ray" else {}
     results = run_cells(cells, executor=opts.executor, cells_dir=cells_dir, progress=opts.progress, desc=name,
-                        workers=opts.workers)
+                        workers=opts.workers, **ray_opts)
     stats = {"cells": len(cells), "cells_run": todo, "cells_reused": len(cells) - todo,
              "wall_time_s": time.perf_counter() - t0,
              "episodes": sum(r["episodes"] for r in results),

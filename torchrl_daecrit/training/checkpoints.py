@@ -20,7 +20,7 @@ from typing import Any
 import torch
 from tensordict.nn import TensorDictModule
 
-from ..checkpoint_io import atomic_save, checked_load
+from ..checkpoint_io import atomic_save, check_state_dict, checked_load, load_state_into
 from ..models.registry import make_value_net
 
 __all__ = [
@@ -28,6 +28,7 @@ __all__ = [
     "TRAIN_STATE_SCHEMA",
     "save_planner",
     "load_planner",
+    "load_planner_into",
     "save_train_state",
     "load_train_state",
 ]
@@ -50,19 +51,35 @@ def save_planner(path, value_net: TensorDictModule, net: str, defense: dict | No
 
 
 def load_planner(path) -> tuple[TensorDictModule, dict[str, Any]]:
-    """Rebuild the value net of a planner checkpoint; returns ``(value_net, payload)``."""
+    """Rebuild the value net of a planner checkpoint; returns ``(value_net, payload)``.
+
+    Raises ``FileNotFoundError`` / ``ValueError`` (naming the file) for a missing,
+    truncated, foreign or mismatched file; a net is only returned fully loaded.
+    """
     payload = checked_load(path, PLANNER_SCHEMA, VERSION, required=("config", "state_dict"))
     cfg = payload["config"]
+    if not isinstance(cfg, dict) or not isinstance(cfg.get("net_kwargs", {}), dict):
+        raise ValueError(f"checkpoint {str(path)!r} has a malformed config {cfg!r}")
     try:
         net = make_value_net(cfg["net"], **cfg.get("net_kwargs", {}))
     except (KeyError, TypeError, ValueError) as err:
         raise ValueError(f"checkpoint {str(path)!r} names an unusable value net: {err}") from err
-    try:
-        net.load_state_dict(payload["state_dict"], strict=True)
-    except RuntimeError as err:
-        raise ValueError(f"checkpoint {str(path)!r} does not match the {cfg['net']} network: {err}") from err
+    load_state_into(net, payload["state_dict"], path, what=f"the {cfg['net']} network")
     net.eval()
     return net, payload
+
+
+def load_planner_into(value_net: TensorDictModule, path) -> dict[str, Any]:
+    """Load a planner checkpoint's weights into an existing ``value_net``, all or nothing.
+
+    The file is fully read and checked (schema, version, every key and shape)
+    before any weight is copied: on any error ``value_net`` is unchanged.
+    Returns the payload.
+    """
+    payload = checked_load(path, PLANNER_SCHEMA, VERSION, required=("config", "state_dict"))
+    net = payload["config"].get("net") if isinstance(payload["config"], dict) else None
+    load_state_into(value_net, payload["state_dict"], path, what=f"this value net (the file holds a {net!r} net)")
+    return payload
 
 
 def save_train_state(path, *, config, state, value_net, loss, optimizer, replay, explorer, updater_counter) -> Path:
@@ -83,8 +100,14 @@ def save_train_state(path, *, config, state, value_net, loss, optimizer, replay,
     return atomic_save(payload, path)
 
 
-def load_train_state(path) -> dict[str, Any]:
-    return checked_load(
+def load_train_state(path, value_net: TensorDictModule | None = None) -> dict[str, Any]:
+    """Read ``train_state.pt``; with ``value_net``, also check its weights fit that net (nothing is copied)."""
+    payload = checked_load(
         path, TRAIN_STATE_SCHEMA, VERSION,
-        required=("state", "value_net", "target_params", "optimizer", "replay", "explorer", "updater_counter", "torch_rng"),
+        required=("config", "state", "value_net", "target_params", "optimizer", "replay", "explorer",
+                  "updater_counter", "torch_rng"),
     )
+    if value_net is not None:
+        net = payload["config"].get("net") if isinstance(payload["config"], dict) else None
+        check_state_dict(value_net, payload["value_net"], path, what=f"this run's value net (the file holds a {net!r} net)")
+    return payload

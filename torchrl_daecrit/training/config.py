@@ -1,8 +1,11 @@
 """Training recipes: nested YAML with typed defaults, dotted ``key=value`` overrides.
 
 Every key of a recipe must exist in :data:`DEFAULTS` (an unknown key is an error
-naming it); values are checked against the default's type and the ranges in
-:data:`_RANGES`. The resolved config is saved beside the run's outputs.
+naming it); values are checked against the default's type (numbers must be
+finite), the ranges in :data:`_RANGES` and the choices in :data:`_CHOICES`; then
+the cross-key rules (:func:`_check_combination`). Every error is one
+``ValueError`` naming the key, the value and what is allowed. The resolved
+config is saved beside the run's outputs.
 
 Defaults are the paper's / CrowdNav's settings (Algorithm 1, Sec. VII-A,
 crowdnav-anchor.md Sec. 1.7); recipes that deviate say so in a comment.
@@ -10,6 +13,8 @@ crowdnav-anchor.md Sec. 1.7); recipes that deviate say so in a comment.
 from __future__ import annotations
 
 import copy
+import math
+import re
 from pathlib import Path
 from typing import Any
 
@@ -64,8 +69,10 @@ DEFAULTS: dict[str, Any] = {
     "final_eval": {"cases": 500, "seed": 9002},
 }
 
+#: Seeds feed ``torch.manual_seed`` / ``torch.Generator.manual_seed`` (plus small offsets).
+_MAX_SEED = 2**31 - 1
 _RANGES = {
-    "seed": (0, None),
+    "seed": (0, _MAX_SEED),
     "env.batch": (1, 1024),
     "imitation.episodes": (0, None),
     "imitation.epochs": (0, None),
@@ -84,10 +91,10 @@ _RANGES = {
     "rl.capacity": (1, None),
     "validation.every": (0, None),
     "validation.cases": (1, None),
-    "validation.seed": (0, None),
+    "validation.seed": (0, _MAX_SEED),
     "checkpoint.every": (1, None),
     "final_eval.cases": (0, None),
-    "final_eval.seed": (0, None),
+    "final_eval.seed": (0, _MAX_SEED),
 }
 _CHOICES = {
     "net": NETS,
@@ -96,6 +103,11 @@ _CHOICES = {
     "defense.history": ("oracle", "recursive", "received"),
 }
 _NULLABLE = {"defense.checkpoint"}
+#: Keys whose value must be strictly greater than the range's lower bound.
+_POSITIVE = {"imitation.lr", "rl.lr"}
+#: Defenses that load a checkpoint file.
+_DEFENSES_WITH_CHECKPOINT = ("dae", "kalman", "ssr", "pid_piper", "deployable")
+_NAME = re.compile(r"[A-Za-z0-9][A-Za-z0-9_.-]*")
 
 
 def _walk(cfg: dict, defaults: dict, prefix: str = ""):
@@ -126,21 +138,46 @@ def _check_value(path: str, value: Any, default: Any) -> Any:
         if isinstance(value, bool) or not isinstance(value, (int, float)):
             raise ValueError(f"config key {path!r} must be a number, got {value!r}")
         value = float(value)
+        if not math.isfinite(value):
+            raise ValueError(f"config key {path!r} must be a finite number, got {value!r}")
     elif isinstance(default, list):
         if not (isinstance(value, list) and len(value) == 2 and all(isinstance(v, int) and not isinstance(v, bool) for v in value)):
             raise ValueError(f"config key {path!r} must be a [LO, HI] pair of integers, got {value!r}")
         if not 0 <= value[0] <= value[1] <= 64:
             raise ValueError(f"config key {path!r}={value!r} needs 0 <= LO <= HI <= 64")
     elif isinstance(default, str) or (default is None and path in _NULLABLE):
-        if not isinstance(value, str):
-            raise ValueError(f"config key {path!r} must be a string, got {value!r}")
+        if not isinstance(value, str) or not value:
+            raise ValueError(f"config key {path!r} must be a non-empty string, got {value!r}")
+        if path == "name" and not _NAME.fullmatch(value):
+            raise ValueError(f"config key 'name'={value!r} must be a plain run name (letters, digits, '_', '.', '-'; "
+                             "it names the folder runs/NAME)")
     if path in _CHOICES and value not in _CHOICES[path]:
         raise ValueError(f"config key {path!r}={value!r} is not allowed; valid: {', '.join(_CHOICES[path])}")
     if path in _RANGES:
         lo, hi = _RANGES[path]
         if (lo is not None and value < lo) or (hi is not None and value > hi):
             raise ValueError(f"config key {path!r}={value!r} is out of range [{lo}, {'inf' if hi is None else hi}]")
+        if path in _POSITIVE and not value > lo:
+            raise ValueError(f"config key {path!r}={value!r} must be > {lo}")
     return value
+
+
+def _check_combination(cfg: dict) -> None:
+    """Rules between keys of a resolved config (one ValueError naming the keys and values)."""
+    from ..evaluation.config import check_scene_capacity
+
+    scenario = cfg["env"]["scenario"]
+    for key in ("env.obstacles", "validation.obstacles"):
+        head, tail = key.split(".")
+        check_scene_capacity(scenario, cfg[head][tail][1], 1, what=f"config key {key!r}={cfg[head][tail]!r}")
+    rl = cfg["rl"]
+    if rl["batch_size"] > rl["capacity"]:
+        raise ValueError(f"config key 'rl.batch_size'={rl['batch_size']} is larger than 'rl.capacity'={rl['capacity']}: "
+                         "the replay memory could never fill a batch; need batch_size <= capacity")
+    d = cfg["defense"]
+    if d["checkpoint"] is not None and d["name"] not in _DEFENSES_WITH_CHECKPOINT:
+        raise ValueError(f"config key 'defense.checkpoint'={d['checkpoint']!r} is not used by defense.name={d['name']!r}; "
+                         f"only {', '.join(_DEFENSES_WITH_CHECKPOINT)} load one")
 
 
 def _merge(base: dict, upd: dict) -> dict:
@@ -161,6 +198,7 @@ def validate_config(cfg: dict) -> dict:
         for h in head:
             parent = parent[h]
         parent[last] = _check_value(path, value, default)
+    _check_combination(resolved)
     return resolved
 
 

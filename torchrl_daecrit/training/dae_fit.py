@@ -247,7 +247,7 @@ def _strip_logs(report: dict, keep_every: int = 5) -> dict:
 FIT_DEFAULTS: dict[str, Any] = {
     "stage": "dae",
     "name": None,  # run name (TensorBoard experiment); default: the model
-    "model": "dae",  # dae | ssr | pid_piper
+    "model": "dae",  # dae | ssr | pid_piper | deployable
     "out": None,  # checkpoint path (required)
     "samples": 138_500,  # training samples (paper: 138,500)
     "val_samples": 20_000,
@@ -258,6 +258,8 @@ FIT_DEFAULTS: dict[str, Any] = {
     "standardise": True,  # DAE input standardisation
     "tensorboard": None,  # TensorBoard folder for the losses
 }
+#: Models a fit recipe can name (``deployable``: training/deployable_fit.py, issue 9).
+FIT_MODELS = ("dae", "ssr", "pid_piper", "deployable")
 _FIT_TYPES = {"samples": int, "val_samples": int, "data_seed": int, "seeds": int, "updates": int,
               "standardise": bool, "model": str, "out": str, "activation": str, "tensorboard": str, "stage": str,
               "name": str}
@@ -294,10 +296,20 @@ def resolve_fit_config(recipe: str | None = None, overrides: list[str] = (), fla
             put(k, v, f"flag --{k.replace('_', '-')}")
     if cfg["stage"] != "dae":
         raise ValueError(f"fit recipes have stage: dae, got stage={cfg['stage']!r}")
-    if cfg["model"] not in ("dae", "ssr", "pid_piper"):
-        raise ValueError(f"model={cfg['model']!r} is not allowed; valid: dae, ssr, pid_piper")
+    if cfg["model"] not in FIT_MODELS:
+        raise ValueError(f"model={cfg['model']!r} is not allowed; valid: {', '.join(FIT_MODELS)}")
     if cfg["out"] is None:
         raise ValueError("the checkpoint path is missing: give --out PATH or out: PATH in the recipe")
+    out = Path(cfg["out"])
+    if out.suffix != ".pt" or out.is_dir():
+        raise ValueError(f"out={cfg['out']!r} must be a .pt checkpoint file path")
+    if out.exists():
+        try:
+            head = out.read_bytes()[:4]
+        except OSError as err:
+            raise ValueError(f"out={cfg['out']!r} cannot be read: {err}") from None
+        if head != b"PK\x03\x04":  # torch.save's zip format: refuse to overwrite anything else
+            raise ValueError(f"out={cfg['out']!r} exists and is not a torch checkpoint; refusing to overwrite it")
     return cfg
 
 
@@ -308,7 +320,7 @@ def main(argv: list[str] | None = None) -> int:
                                 description="Fit the DAE / SSR / PID-Piper defenses on clean ORCA data.")
     p.add_argument("overrides", nargs="*", help="key=value overrides of the recipe (e.g. seeds=10)")
     p.add_argument("--recipe", default=None, help="a fit recipe (YAML with stage: dae)")
-    p.add_argument("--model", choices=("dae", "ssr", "pid_piper"), default=None, help="default dae")
+    p.add_argument("--model", choices=FIT_MODELS, default=None, help="default dae")
     p.add_argument("--out", default=None, help="checkpoint file to write (a .json sidecar is written beside it)")
     p.add_argument("--samples", type=int, default=None, help="training samples (default 138,500, the paper's)")
     p.add_argument("--val-samples", type=int, default=None, help="validation samples (default 20,000)")
@@ -354,6 +366,11 @@ def main(argv: list[str] | None = None) -> int:
         model, report = fit_pid_piper(train, val, fit_cfg, logger)
         summary = {"best_seed": report["best_seed"], "val_mean": report["best_val_mean"], "drift_b": report["drift_b"]}
         report = _strip_logs(report)
+    elif cfg["model"] == "deployable":
+        from torchrl_daecrit.training.deployable_fit import fit_deployable
+
+        model, report = fit_deployable(train, val)
+        summary = report["summary"]
     else:
         model, report = fit_ssr(train, val)
         summary = {"val": report["val"], "A": report["A"], "B": report["B"], "c": report["c"]}

@@ -22,7 +22,6 @@ TensorBoard logs (``torchrl.record.loggers.TensorboardLogger``) go to ``RUN/tb``
 from __future__ import annotations
 
 import copy
-import json
 import math
 import subprocess
 import time
@@ -46,6 +45,7 @@ from ..evaluation.protocol import evaluate
 from ..models.registry import make_value_net
 from ..planning.exploration import EpsilonGreedy, with_exploration
 from ..planning.lookahead import LookaheadPolicy
+from ..checkpoint_io import atomic_write_json, atomic_write_text, load_state_into
 from .checkpoints import load_train_state, save_planner, save_train_state
 from .imitation import collect_demonstrations, fit_imitation
 from .loss import OBS_KEYS, ValueLoss
@@ -162,11 +162,22 @@ class ValueTrainer:
         )
 
     def _load(self) -> None:
-        payload = load_train_state(self.run_dir / "train_state.pt")
+        path = self.run_dir / "train_state.pt"
+        # Every weight is checked against this run's net before anything is restored (errors name the file).
+        payload = load_train_state(path, self.value_net)
+        try:
+            target = TensorDict(payload["target_params"]).unflatten_keys(".")
+            if set(target.keys(True, True)) != set(self.loss.target_value_network_params.keys(True, True)):
+                raise ValueError("its target-network parameters do not match this run's net")
+        except (TypeError, ValueError, RuntimeError) as err:
+            raise ValueError(f"cannot resume from {str(path)!r}: {err}") from err
         self.state = payload["state"]
-        self.value_net.load_state_dict(payload["value_net"])
-        self.loss.target_value_network_params.update_(TensorDict(payload["target_params"]).unflatten_keys("."))
-        self.optim.load_state_dict(payload["optimizer"])
+        load_state_into(self.value_net, payload["value_net"], path, what=f"this run's {self.cfg['net']} net")
+        self.loss.target_value_network_params.update_(target)
+        try:
+            self.optim.load_state_dict(payload["optimizer"])
+        except (ValueError, KeyError, RuntimeError) as err:
+            raise ValueError(f"cannot resume from {str(path)!r}: its optimizer state does not fit: {err}") from err
         if payload["replay"] is not None:
             self.rb.load_state_dict(payload["replay"])
         ex = payload["explorer"]
@@ -283,6 +294,7 @@ class ValueTrainer:
                 if losses:
                     metrics["train/loss"] = sum(losses) / len(losses)
                 self.logger.log_metrics(metrics, step=ep_now)
+                self.logger.experiment.flush()  # on disk before the checkpoint: a killed run's log is complete
                 bar.update(n_eps, succ=f"{metrics['train/success']:.2f}", eps=f"{self.explorer.epsilon:.2f}")
                 if ep_now >= next_val:
                     v = self.validate(cfg["validation"]["cases"], cfg["validation"]["seed"], cfg["validation"]["obstacles"])
@@ -303,7 +315,7 @@ class ValueTrainer:
     # ------------------------------------------------------------------ run
     def run(self) -> dict:
         """Run (or resume) every stage; return the final metrics (also in ``metrics.json``)."""
-        (self.run_dir / "config.yaml").write_text(yaml.safe_dump(self.cfg, sort_keys=False))
+        atomic_write_text(self.run_dir / "config.yaml", yaml.safe_dump(self.cfg, sort_keys=False))
         resumed_from = None
         if self.resume and (self.run_dir / "train_state.pt").exists():
             self._load()
@@ -331,6 +343,6 @@ class ValueTrainer:
         d = self.cfg["defense"]
         defense = None if d["name"] == "none" else copy.deepcopy(d)
         save_planner(self.run_dir / "planner.pt", self.value_net, net=self.cfg["net"], defense=defense, meta=meta)
-        (self.run_dir / "metrics.json").write_text(json.dumps(meta, indent=1))
+        atomic_write_json(self.run_dir / "metrics.json", meta, indent=1)
         self.logger.log_metrics({f"final/{k}": v for k, v in final.items() if v is not None}, step=self.state["episodes"])
         return meta

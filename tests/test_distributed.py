@@ -1,0 +1,303 @@
+"""Sweeps and multi-seed training on Ray (issue 10): same results as local, retries, partial reports.
+
+The Ray tests share one local runtime with 2 CPUs (module fixture, shut down
+at the end) and are skipped only when ray is not importable (CI installs the
+``distributed`` extra). A tiny planner is trained once (recipes/tiny.yaml) and
+the cells are tiny (3 cases, 1-3 obstacles, one set per row).
+"""
+from __future__ import annotations
+
+import json
+import shutil
+import statistics
+import sys
+from pathlib import Path
+
+import pytest
+import yaml
+
+from torchrl_daecrit.cli import main
+from torchrl_daecrit.evaluation.config import EvalConfig
+from torchrl_daecrit.evaluation.executors import CellsFailed, make_cell, run_cells
+from torchrl_daecrit.evaluation.protocol import TIMING_FIELDS
+from torchrl_daecrit.evaluation.sweep import load_spec, run_sweep, sweep_rows, validate_spec
+from torchrl_daecrit.ray_runtime import MissingExtra, init_kwargs
+from torchrl_daecrit.training.multi_seed import parse_seeds, seed_statistics
+
+REPO = Path(__file__).resolve().parents[1]
+TINY = str(REPO / "recipes" / "tiny.yaml")
+try:
+    import ray  # noqa: F401
+    HAVE_RAY = True
+except ImportError:
+    HAVE_RAY = False
+needs_ray = pytest.mark.skipif(not HAVE_RAY, reason="ray (the 'distributed' extra) is not installed")
+#: Timing fields of the sweep / cell / training JSON (everything else must match bit for bit).
+TIMING = {*TIMING_FIELDS, "cell_wall_time_s", "wall_s_rl", "il_total_s"}
+
+
+# --------------------------------------------------------------------------- fixtures
+@pytest.fixture(scope="module")
+def ckpt_dir(tmp_path_factory) -> Path:
+    run = tmp_path_factory.mktemp("tiny_run")
+    assert main(["train", TINY, "--out", str(run), "--quiet"]) == 0
+    d = tmp_path_factory.mktemp("ckpts")
+    for name in ("crit_lstm.pt", "dae_crit_lstm.pt"):
+        shutil.copy(run / "planner.pt", d / name)
+    return d
+
+
+@pytest.fixture(scope="module")
+def ray_local():
+    """One local Ray runtime with 2 CPUs for the module (the library reuses it and leaves it running)."""
+    import ray
+
+    ray.init(**init_kwargs(num_cpus=2))
+    yield ray
+    ray.shutdown()
+
+
+def _spec(ckpt_dir: Path, **kw) -> dict:
+    """A 2 x 2 grid (defense none/dae x attack none/biased(2)), one set of 3 cases per row."""
+    return {"name": "tiny2x2", "checkpoint_dir": str(ckpt_dir), "planners": ["crit_lstm"],
+            "defenses": ["none", "dae"], "attacks": ["none", {"name": "biased", "scale": 2.0}],
+            "obstacles": ["1-3"], "seeds": [0], "sets": 1, "cases": 3, **kw}
+
+
+@pytest.fixture()
+def spec_file(ckpt_dir, tmp_path) -> Path:
+    p = tmp_path / "grid.yaml"
+    p.write_text(yaml.safe_dump(_spec(ckpt_dir)))
+    return p
+
+
+def _strip(obj):
+    """Drop the timing fields (and the DecTime columns of the table) everywhere."""
+    if isinstance(obj, dict):
+        out = {k: _strip(v) for k, v in obj.items() if k not in TIMING}
+        if "columns" in out and "rows" in out and isinstance(out["rows"], list):
+            keep = [i for i, c in enumerate(out["columns"]) if not str(c).startswith("DecTime")]
+            out["columns"] = [out["columns"][i] for i in keep]
+            out["rows"] = [[r[i] for i in keep] for r in out["rows"]]
+        return out
+    if isinstance(obj, list):
+        return [_strip(v) for v in obj]
+    return obj
+
+
+# --------------------------------------------------------------------------- spec (no ray needed)
+@pytest.mark.parametrize("patch, needle", [
+    ({"planner": ["crit_lstm"]}, "'planner': unknown key"),
+    ({"planners": ["crit_lsm"]}, "planners[0]: planner='crit_lsm' is not allowed"),
+    ({"attacks": ["none", {"name": "biased", "scal": 2}]}, "attacks[1]: unknown key 'scal'"),
+    ({"attacks": [{"name": "biased", "probability": 2.0}]}, "attacks[0]: attack_probability=2.0"),
+    ({"defenses": [{"name": "dae", "history": "past"}]}, "defenses[0]: dae_history='past' is not allowed"),
+    ({"obstacles": ["3-1"]}, "obstacles[0]: obstacles 3-1 invalid"),
+    ({"seeds": [0, "one"]}, "seeds[1]: 'one' must be an integer >= 0"),
+    ({"seeds": [1, 1]}, "lists a seed twice"),
+    ({"sets": 0}, "sets: 0 must be an integer >= 1"),
+    ({"scenario": "ring"}, "scenario: scenario='ring' is not allowed"),
+])
+def test_spec_errors_name_the_key_and_value(ckpt_dir, patch, needle):
+    with pytest.raises(ValueError) as err:
+        validate_spec({**_spec(ckpt_dir), **patch})
+    assert needle in str(err.value)
+
+
+def test_spec_expands_to_the_grid_in_axis_order(ckpt_dir, tmp_path):
+    spec = validate_spec(_spec(ckpt_dir, seeds=[0, 4], obstacles=["1-3", 5]))
+    rows = sweep_rows(spec)
+    assert len(rows) == 2 * 2 * 2 * 2
+    assert rows[0]["id"] == "crit_lstm|none|none|1-3|0" and rows[1]["id"] == "crit_lstm|none|none|1-3|4"
+    assert rows[2]["labels"]["obstacles"] == "5-5" and rows[4]["labels"]["attack"] == "biased(scale=2.0)"
+    dae = [r for r in rows if r["labels"]["defense"] == "dae"]
+    assert {r["config"]["checkpoint"] for r in dae} == {str(ckpt_dir / "dae_crit_lstm.pt")}
+    with pytest.raises(ValueError, match="appears twice"):
+        sweep_rows(validate_spec(_spec(ckpt_dir, attacks=["none", "none"])))
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("planners: [crit_lstm\n")
+    with pytest.raises(ValueError, match="not valid YAML"):
+        load_spec(bad)
+
+
+def test_missing_extra_is_a_clear_error(spec_file, monkeypatch, capsys):
+    monkeypatch.setitem(sys.modules, "ray", None)  # `import ray` now fails as if not installed
+    assert main(["sweep", str(spec_file), "--executor", "ray", "--out", str(spec_file.parent / "o")]) == 2
+    assert 'pip install -e ".[distributed]"' in capsys.readouterr().err
+    cell = make_cell(EvalConfig(planner="orca", cases=1), 0)
+    with pytest.raises(MissingExtra, match="distributed"):
+        run_cells([cell], executor="ray")
+    with pytest.raises(ValueError, match="only apply to executor='ray'"):
+        run_cells([cell], executor="local", ray_address="auto")
+
+
+# --------------------------------------------------------------------------- sweep on Ray
+@needs_ray
+def test_sweep_on_ray_equals_local_bit_for_bit(ray_local, spec_file, tmp_path, monkeypatch):
+    import torchrl_daecrit.evaluation.executors as ex
+
+    for name in ("local", "ray"):
+        (tmp_path / name).mkdir()
+    monkeypatch.chdir(tmp_path / "local")  # same relative --out: the recorded command is the same too
+    assert main(["sweep", str(spec_file), "--out", "res", "--quiet"]) == 0
+
+    def not_here(*a, **k):
+        raise AssertionError("the ray executor ran a cell in the driver process")
+
+    monkeypatch.setattr(ex, "run_cell", not_here)  # cells must run in the Ray workers
+    monkeypatch.chdir(tmp_path / "ray")
+    assert main(["sweep", str(spec_file), "--out", "res", "--executor", "ray", "--quiet"]) == 0
+    a = json.loads((tmp_path / "local" / "res" / "sweep.json").read_text())
+    b = json.loads((tmp_path / "ray" / "res" / "sweep.json").read_text())
+    assert a["cells"] == b["cells"] == 4 and b["cells_run"] == 4
+    assert _strip(a) == _strip(b)
+    assert a["rows"][0]["summary"]["success"]["per_set"] == b["rows"][0]["summary"]["success"]["per_set"]
+    cells_a = sorted((tmp_path / "local" / "res" / "cells").glob("*.json"))
+    cells_b = sorted((tmp_path / "ray" / "res" / "cells").glob("*.json"))
+    assert [p.name for p in cells_a] == [p.name for p in cells_b] and len(cells_a) == 4
+    for pa, pb in zip(cells_a, cells_b):
+        assert _strip(json.loads(pa.read_text())) == _strip(json.loads(pb.read_text()))
+
+
+@needs_ray
+def test_killed_task_is_retried_and_failed_cell_is_reported(ray_local, ckpt_dir, tmp_path):
+    marks = str(tmp_path / "marks")
+    Path(marks).mkdir()
+
+    def flaky(cell, cache):  # pickled by value into the workers
+        import os
+        from pathlib import Path
+
+        from torchrl_daecrit.evaluation.executors import run_cell
+
+        tag = f"{cell['defense']}-{cell['attack']}"
+        with open(Path(marks) / f"{tag}.attempts", "a") as fh:
+            fh.write("x")
+        if tag == "none-biased" and not (Path(marks) / "crashed").exists():
+            (Path(marks) / "crashed").touch()
+            os._exit(1)  # the worker process dies on the first attempt
+        if tag == "dae-biased":
+            raise RuntimeError("injected failure")
+        return run_cell(cell, cache)
+
+    out = tmp_path / "sweep"
+    spec = _spec(ckpt_dir)
+    with pytest.raises(CellsFailed) as info:
+        run_sweep(spec, out, executor="ray", max_retries=1, cell_fn=flaky)
+    err = info.value
+    attempts = {p.stem: len(p.read_text()) for p in Path(marks).glob("*.attempts")}
+    assert attempts == {"none-none": 1, "none-biased": 2, "dae-none": 1, "dae-biased": 2}  # 1 retry each
+    assert [f["cell"]["defense"] + "-" + f["cell"]["attack"] for f in err.failures] == ["dae-biased"]
+    assert err.failures[0]["error"] == "RuntimeError: injected failure"
+    assert sum(r is not None for r in err.results) == 3
+    report = err.report()
+    assert "1 of 4 cells failed" in report and err.failures[0]["key"] in report and "injected failure" in report
+    written = json.loads((out / "failed_cells.json").read_text())
+    assert written["failed"] == 1 and written["done"] == 3 and written["failures"][0]["key"] == err.failures[0]["key"]
+    assert len(list((out / "cells").glob("*.json"))) == 3 and not (out / "sweep.json").exists()
+    # re-running runs only the failed cell (the crashed-then-retried one was kept)
+    res = run_sweep(spec, out, executor="ray", max_retries=0)
+    assert res["stats"]["cells_run"] == 1 and res["stats"]["cells_reused"] == 3
+    assert not (out / "failed_cells.json").exists() and (out / "sweep.json").is_file()
+
+
+@needs_ray
+def test_reproduce_executor_ray_matches_local(ray_local, ckpt_dir, tmp_path, monkeypatch):
+    outs = {}
+    for name, extra in (("local", []), ("ray", ["--executor", "ray"])):
+        (tmp_path / name).mkdir()
+        monkeypatch.chdir(tmp_path / name)
+        assert main(["reproduce", "table1", "--sets", "1", "--cases", "2", "--checkpoint-dir", str(ckpt_dir),
+                     "--out", "rep", "--quiet", *extra]) == 0
+        outs[name] = json.loads((tmp_path / name / "rep" / "table1.json").read_text())
+    assert outs["ray"]["cells"] == 4 and _strip(outs["local"]) == _strip(outs["ray"])
+    assert main(["reproduce", "table1", "--out", "x", "--ray-address", "auto"]) == 2  # needs --executor ray
+
+
+@needs_ray
+def test_bad_cluster_flags_fail_fast(spec_file, capsys):
+    base = ["sweep", str(spec_file), "--executor", "ray", "--out", str(spec_file.parent / "o")]
+    assert main([*base, "--ray-address", "127.0.0.1:1"]) == 2  # nothing listens there: no minutes-long wait
+    assert "cannot reach a Ray cluster at '127.0.0.1:1'" in capsys.readouterr().err
+    assert main([*base, "--ray-address", "127.0.0.1:1", "--workers", "2"]) == 2
+    assert "has its own CPUs" in capsys.readouterr().err
+
+
+@needs_ray
+def test_weights_travel_through_the_object_store(ray_local, ckpt_dir, tmp_path):
+    from torchrl_daecrit.evaluation.executors import file_sha256
+    from torchrl_daecrit.ray_runtime import localize, ship_files
+    from torchrl_daecrit.training.config import load_recipe
+    from torchrl_daecrit.training.multi_seed import _seed_task
+
+    src = ckpt_dir / "crit_lstm.pt"
+    sha = file_sha256(src)
+    ref = ship_files(ray_local, {sha: str(src)})[sha]
+    assert localize(str(src), sha, ref) == str(src)  # the node has the file: used in place
+    copy = localize(str(tmp_path / "elsewhere" / "crit_lstm.pt"), sha, ref)  # it does not: a cached copy
+    assert copy != str(src) and file_sha256(copy) == sha
+    cfg = load_recipe(TINY, ["defense.name=dae", f"defense.checkpoint={tmp_path / 'absent.pt'}"])
+    with pytest.raises(FileNotFoundError, match="filesystem every node shares"):
+        _seed_task(cfg, str(tmp_path / "run"), {"path": str(tmp_path / "absent.pt"), "sha": sha, "ref": ref})
+
+
+# --------------------------------------------------------------------------- multi-seed training
+def test_parse_seeds_errors():
+    assert parse_seeds("0, 2,5") == [0, 2, 5]
+    for bad, needle in (("0,x", "'x' is not an integer"), ("1,1", "listed twice"), ("-1", "must be >= 0")):
+        with pytest.raises(ValueError, match=needle):
+            parse_seeds(bad)
+
+
+def test_seed_statistics_is_mean_and_sd_across_seeds():
+    metas = {s: {"final_eval": {"success": v, "collision": 1 - v, "timeout": 0.0, "nav_time": None},
+                 "validation": [{"episode": 8, "success": v / 2}]} for s, v in ((0, 0.5), (1, 0.75), (2, 1.0))}
+    st = seed_statistics([0, 1, 2], metas)
+    assert st["final_eval"]["success"]["mean"] == pytest.approx(0.75)
+    assert st["final_eval"]["success"]["sd"] == pytest.approx(statistics.stdev([0.5, 0.75, 1.0]))
+    assert st["final_eval"]["nav_time"] == {"mean": None, "sd": None, "per_seed": [None] * 3}
+    assert st["validation"][0]["episode"] == 8 and st["validation"][0]["success"]["mean"] == pytest.approx(0.375)
+
+
+@pytest.fixture(scope="module")
+def seeds_local(tmp_path_factory):
+    out = tmp_path_factory.mktemp("seeds") / "local"
+    assert main(["train", TINY, "--seeds", "0,1", "--out", str(out), "--quiet"]) == 0
+    return out
+
+
+def test_train_seeds_local_writes_runs_and_summary(seeds_local, capsys):
+    out = seeds_local
+    summary = json.loads((out / "seeds.json").read_text())
+    metas = {}
+    for s in (0, 1):
+        assert yaml.safe_load((out / f"seed_{s}" / "config.yaml").read_text())["seed"] == s
+        assert (out / f"seed_{s}" / "planner.pt").is_file()
+        metas[s] = json.loads((out / f"seed_{s}" / "metrics.json").read_text())
+    succ = [metas[s]["final_eval"]["success"] for s in (0, 1)]
+    assert summary["final_eval"]["success"]["per_seed"] == succ
+    assert summary["final_eval"]["success"]["mean"] == pytest.approx(sum(succ) / 2)
+    assert summary["final_eval"]["success"]["sd"] == pytest.approx(statistics.stdev(succ))
+    assert [v["episode"] for v in summary["validation"]] == [8, 16]
+    assert summary["seeds_trained"] == [0, 1] and summary["seeds_reused"] == []
+    assert metas[0]["final_eval"] != metas[1]["final_eval"] or metas[0]["validation"] != metas[1]["validation"]
+    # a re-run reads the finished runs back
+    assert main(["train", TINY, "--seeds", "0,1", "--out", str(out), "--quiet"]) == 0
+    assert json.loads((out / "seeds.json").read_text())["seeds_reused"] == [0, 1]
+    assert "2 already done" in capsys.readouterr().out
+    assert main(["train", TINY, "seed=3", "--seeds", "0", "--out", str(out)]) == 2
+    assert main(["train", TINY, "rl.episodes=8", "--seeds", "0", "--out", str(out)]) == 2  # other config there
+
+
+@needs_ray
+def test_train_seeds_on_ray_matches_local(ray_local, seeds_local, tmp_path):
+    out = tmp_path / "ray"
+    assert main(["train", TINY, "--seeds", "0,1", "--executor", "ray", "--out", str(out), "--quiet"]) == 0
+    for s in (0, 1):
+        local = json.loads((seeds_local / f"seed_{s}" / "metrics.json").read_text())
+        remote = json.loads((out / f"seed_{s}" / "metrics.json").read_text())
+        assert _strip(remote) == _strip(local)
+        assert (out / f"seed_{s}" / "config.yaml").read_text() == (seeds_local / f"seed_{s}" / "config.yaml").read_text()
+    a = json.loads((seeds_local / "seeds.json").read_text())
+    b = json.loads((out / "seeds.json").read_text())
+    assert a["final_eval"] == b["final_eval"] and a["validation"] == b["validation"]
