@@ -236,6 +236,46 @@ def test_never_re_anchors_to_a_persistent_offset_track():
     assert all(bool(o[K.DEFENSE_ACTIVE][0, 0]) for o in out[1:])
 
 
+def _stopping_robot(offset_after=None):
+    """A robot moving with v = (0.8, 0): its last move uses an unreported command (0.5, 0.5), then v = 0."""
+    v, cmd = torch.tensor([0.8, 0.0]), torch.tensor([0.5, 0.5])
+    p, frames, truth = torch.tensor([0.0, 0.0]), [], []
+    for t in range(10):
+        if 0 < t < 5:
+            p, rv = p + DT * v, v
+        elif t == 5:
+            p, rv = p + DT * cmd, torch.zeros(2)  # terminal step: moved, but reports v = 0
+        else:
+            rv = torch.zeros(2)
+        recv = p if offset_after is None or t < 5 else p + offset_after(t)
+        frames.append(_obs(recv.reshape(1, 1, 2), rv.reshape(1, 1, 2), t))
+        truth.append(p.clone())
+    return frames, truth
+
+
+def test_stop_event_jump_is_applied_once_confirmed():
+    frames, truth = _stopping_robot()
+    out = _feed(_defense(), frames)
+    assert out[5][K.DEFENSE_ACTIVE][0, 0]  # the unreported move is rejected at first ...
+    for t in range(6, 10):  # ... and applied once the next observation confirms it
+        torch.testing.assert_close(out[t][K.OBS_POS][0, 0], truth[t], atol=1e-6, rtol=0)
+    off = _feed(GatedDeadReckoning(DeadReckoningModel.kinematic(DT), stop_radius=0.0), frames)
+    assert (off[9][K.OBS_POS][0, 0] - truth[9]).norm() > 0.15  # without it the parked robot stays off
+
+
+def test_stop_event_needs_confirmation_and_a_stop():
+    # noise at the stop (a different offset on the next step) is not confirmed
+    frames, truth = _stopping_robot(offset_after=lambda t: torch.tensor([0.05 if t % 2 else -0.05, 0.0]))
+    out = _feed(_defense(), frames)
+    assert out[5][GatedDeadReckoning().state_key("pend_on")][0, 0]  # a candidate was formed at the stop ...
+    err = (out[9][K.OBS_POS][0, 0] - truth[9]).norm()
+    assert err > 0.15  # ... but not confirmed: the estimate stays on the prediction
+    # a constant offset within stop_radius on a moving obstacle (no stop) is never accepted
+    frames, truth = _track([1.0, 0.0], [0.4, 0.1], 30, offsets=lambda t: torch.tensor([0.2, 0.0]) * (t > 0))
+    out = _feed(_defense(), frames)
+    assert max(float((o[K.OBS_POS][0, 0] - p).norm()) for o, p in zip(out, truth)) < 1e-5
+
+
 @pytest.mark.parametrize("bad", [math.nan, math.inf, -math.inf, 1e30])
 def test_non_finite_inputs_give_finite_outputs_and_last_finite_velocity(bad):
     frames, truth = _track([0.0, 1.0], [0.8, 0.0], 8)
@@ -302,6 +342,7 @@ def test_bad_arguments_raise_value_error():
         (lambda: DeadReckoningModel([[math.nan, 0], [0, 1]], torch.eye(2)), "A must be finite"),
         (lambda: GatedDeadReckoning(max_speed=-1.0), "max_speed"),
         (lambda: GatedDeadReckoning(model="x"), "DeadReckoningModel"),
+        (lambda: GatedDeadReckoning(stop_radius=-0.1), "stop_radius"),
     ]:
         with pytest.raises(ValueError, match=match):
             build()

@@ -22,7 +22,9 @@ second step, §VII-B). Per obstacle the estimate is ``p̂_t = track_t + corr_t``
   move the estimate by at most ``leash`` (a gain alone would follow it with a
   lag, see docs/deployable-defense.md);
 * **no re-anchoring**: ``track`` is anchored once, at an entry's first valid
-  observation, and never re-seeded from a received position.
+  observation, and never re-seeded from a received position; the one
+  exception is a bounded, confirmed jump at a stop event (``stop_radius``):
+  a finished robot moves on its terminal step but reports v = 0.
 
 Non-finite or huge velocities fall back to the entry's last valid velocity.
 The defense never reads a ``TRUE_*`` key. What it cannot handle (attacks from
@@ -55,6 +57,7 @@ DEFAULT_TAU = 0.01
 DEFAULT_GAIN = 0.5
 DEFAULT_LEASH = 0.05
 DEFAULT_MAX_SPEED = 100.0
+DEFAULT_STOP_RADIUS = 0.25
 
 
 def _positive(name: str, value, *, upper: float | None = None) -> float:
@@ -132,11 +135,20 @@ class GatedDeadReckoning(PositionDefense):
             uncalibrated defaults ``tau=0.01, gain=0.5, leash=0.05``).
         max_speed: received velocities with a component beyond this (m/s), or
             non-finite ones, are replaced by the entry's last valid velocity.
+        stop_radius: at a stop event (a velocity of exactly 0 after a non-zero
+            one) a rejected received position within ``stop_radius`` (+ tau)
+            of the prediction becomes a candidate jump of the track, applied
+            if the next observation confirms it (still v = 0, same offset
+            within tau). In the env a finished robot moves on its terminal step
+            but reports v = 0, so that displacement is never reported. Default
+            0.25 m = dt x the agents' v_pref (1 m/s); 0 disables. An attacker
+            can use it once per stop, by at most ``stop_radius``.
         dt, max_abs, state_prefix: see :class:`PositionDefense`.
 
     State (prefix ``gdr``): ``track`` (float64 dead-reckoned position),
     ``corr`` (float64 correction), ``vel`` (last valid velocity), ``anchored``
-    (bool, the track has been seeded by a valid observation).
+    (bool, the track has been seeded by a valid observation), ``pend`` /
+    ``pend_on`` (a stop-event candidate jump awaiting confirmation).
     ``DEFENSE_ACTIVE`` marks the entries whose received position was rejected.
 
     Examples:
@@ -146,12 +158,16 @@ class GatedDeadReckoning(PositionDefense):
     default_prefix = "gdr"
 
     def __init__(self, model: DeadReckoningModel | None = None, *, max_speed: float = DEFAULT_MAX_SPEED,
-                 **kwargs) -> None:
+                 stop_radius: float = DEFAULT_STOP_RADIUS, **kwargs) -> None:
         super().__init__(**kwargs)
         if model is not None and not isinstance(model, DeadReckoningModel):
             raise ValueError(f"model must be a DeadReckoningModel, got {type(model).__name__}")
+        if (isinstance(stop_radius, bool) or not isinstance(stop_radius, (int, float))
+                or not math.isfinite(stop_radius) or stop_radius < 0):
+            raise ValueError(f"stop_radius must be a finite number >= 0 (m; 0 disables), got {stop_radius!r}")
         self.model = DeadReckoningModel.kinematic(self.dt) if model is None else model
         self.max_speed = _positive("max_speed", max_speed)
+        self.stop_radius = float(stop_radius)
 
     @classmethod
     def from_checkpoint(cls, path: str | os.PathLike, **kwargs) -> GatedDeadReckoning:
@@ -160,7 +176,7 @@ class GatedDeadReckoning(PositionDefense):
 
     def _state_tail(self):
         return {"track": ((2,), torch.float64), "corr": ((2,), torch.float64), "vel": ((2,), None),
-                "anchored": ((), torch.bool)}
+                "anchored": ((), torch.bool), "pend": ((2,), torch.float64), "pend_on": ((), torch.bool)}
 
     def _velocity(self, inp: DefenseInput, last: torch.Tensor | None) -> torch.Tensor:
         raw = inp.td.get(keys.OBS_VEL)
@@ -170,8 +186,9 @@ class GatedDeadReckoning(PositionDefense):
 
     def _initial_state(self, inp: DefenseInput, est):
         vel = self._velocity(inp, None)
-        return {"track": est.to(torch.float64), "corr": torch.zeros_like(est, dtype=torch.float64),
-                "vel": vel, "anchored": inp.valid.clone()}
+        zeros = torch.zeros_like(est, dtype=torch.float64)
+        return {"track": est.to(torch.float64), "corr": zeros, "vel": vel, "anchored": inp.valid.clone(),
+                "pend": zeros.clone(), "pend_on": torch.zeros_like(inp.valid)}
 
     def _update(self, inp: DefenseInput, state):
         m = self.model
@@ -181,7 +198,21 @@ class GatedDeadReckoning(PositionDefense):
         corr = state["corr"]
         recv = inp.pos.to(torch.float64)
         resid = recv - (track + corr)
-        accept = inp.valid & anchored & (torch.linalg.vector_norm(resid, dim=-1) <= m.tau)
+        res_n = torch.linalg.vector_norm(resid, dim=-1)
+        ok = inp.valid & anchored
+        standing = (vel == 0).all(-1)
+        # A stop confirmed: the candidate jump of the previous step holds again, with v still 0.
+        pend = state["pend"]
+        confirm = state["pend_on"] & standing & ok
+        confirm = confirm & (torch.linalg.vector_norm(resid - pend, dim=-1) <= m.tau)
+        track = torch.where(confirm.unsqueeze(-1), track + pend, track)
+        resid = torch.where(confirm.unsqueeze(-1), resid - pend, resid)
+        res_n = torch.where(confirm, torch.linalg.vector_norm(resid, dim=-1), res_n)
+        accept = ok & (res_n <= m.tau)
+        # A stop event (v_t = 0 after v != 0): the last displacement may be unreported (module docstring);
+        # a jump of at most stop_radius becomes a candidate, applied only if the next step confirms it.
+        stop = standing & (state["vel"] != 0).any(-1) & ok & ~accept & (res_n <= self.stop_radius + m.tau)
+        pend = torch.where(stop.unsqueeze(-1), resid, torch.zeros_like(resid))
         new_corr = corr + m.gain * resid
         norm = torch.linalg.vector_norm(new_corr, dim=-1, keepdim=True)
         new_corr = new_corr * torch.clamp(m.leash / norm.clamp_min(1e-300), max=1.0)
@@ -198,8 +229,10 @@ class GatedDeadReckoning(PositionDefense):
             corr = torch.where(bad.unsqueeze(-1), torch.zeros_like(corr), corr)
         est = (track + corr).to(inp.pos.dtype)
         active = inp.mask & ~(accept | anchor)
-        return est, active, {"track": track, "corr": corr, "vel": vel, "anchored": anchored | anchor}
+        return est, active, {"track": track, "corr": corr, "vel": vel, "anchored": anchored | anchor,
+                             "pend": pend, "pend_on": stop}
 
     def __repr__(self) -> str:
         m = self.model
-        return f"GatedDeadReckoning(tau={m.tau}, gain={m.gain}, leash={m.leash}, max_speed={self.max_speed})"
+        return (f"GatedDeadReckoning(tau={m.tau}, gain={m.gain}, leash={m.leash}, max_speed={self.max_speed}, "
+                f"stop_radius={self.stop_radius})")
