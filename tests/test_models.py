@@ -206,6 +206,31 @@ def test_lstm_chunking_does_not_change_value():
         torch.testing.assert_close(a(self_state, rows, mask), b(self_state, rows, mask))
 
 
+def test_length_buckets_match_the_full_padded_lstm_values_and_gradients():
+    """Running each length-sorted chunk only to its longest sequence equals running all N steps."""
+    torch.manual_seed(0)
+    net = SortedLSTMValue(chunk=5)
+    self_state, rows = _random_rows((23,), 9, seed=7)
+    mask = torch.rand(23, 9, generator=_gen(8)) < 0.5
+    mask[0], mask[1] = False, True  # one empty scene, one full one
+
+    def reference():  # the unbucketed computation: all N steps, output read at the last real row
+        r = torch.where(mask.unsqueeze(-1), rows, torch.zeros(()))
+        idx = net._order_fn(r, mask)
+        seq = r.gather(1, idx.unsqueeze(-1).expand(-1, -1, 13)).transpose(0, 1)
+        out, _ = net.lstm(seq)
+        length = mask.sum(-1)
+        h = out[(length - 1).clamp_min(0), torch.arange(23)] * (length > 0).unsqueeze(-1)
+        return net.mlp(torch.cat([self_state, h], -1))
+
+    got, ref = net(self_state, rows, mask), reference()
+    torch.testing.assert_close(got, ref, atol=1e-6, rtol=1e-5)
+    g_got = torch.autograd.grad(got.sum(), list(net.parameters()))
+    g_ref = torch.autograd.grad(ref.sum(), list(net.parameters()))
+    for a, b in zip(g_got, g_ref):
+        torch.testing.assert_close(a, b, atol=1e-5, rtol=1e-4)
+
+
 def test_cadrl_is_min_over_pairs():
     net = CADRLValue()
     self_state, rows = _random_rows((3,), 4, seed=7)

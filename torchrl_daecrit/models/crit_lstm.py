@@ -8,8 +8,8 @@ Sec. 1.2); ``SortedLSTMValue`` takes the key as an argument and ``LSTMRLValue``
 (``lstm_rl.py``) is the distance-ordered variant.
 
 Masking: the ordering puts the real rows first and the padding rows after them;
-the LSTM runs over all ``N`` rows and the net reads its output at the last real
-row. An LSTM is causal, so the padding rows (zeroed beforehand) cannot change the
+the net reads the LSTM output at the last real row, and the LSTM runs only as many
+steps as the longest sequence of each length-sorted chunk. An LSTM is causal, so the padding rows (zeroed beforehand) cannot change the
 value, and neither can the input order of the obstacles. With no real obstacle
 the hidden state is ``h0 = 0``, so the value is ``MLP([self, 0])``: finite.
 """
@@ -73,13 +73,24 @@ class SortedLSTMValue(nn.Module):
         idx = idx.reshape(-1, n).t()
         seq = flat.gather(0, idx.unsqueeze(-1).expand(-1, -1, JOINT_STATE_DIM))
         length = mask.reshape(-1, n).sum(-1)
-        last = (length - 1).clamp_min(0)
-        h = torch.cat([self._last_output(s, l) for s, l in zip(seq.split(self.chunk, 1), last.split(self.chunk))])
+        # Length buckets: sequences sorted by length, each chunk runs only as many LSTM steps as
+        # its longest member (the steps after a sequence's last real row never reach its output).
+        uniform = bool(length.min() == length.max())
+        order = None if uniform else torch.argsort(length, descending=True, stable=True)
+        if order is not None:
+            seq, length = seq[:, order], length[order]
+        h = torch.cat([self._last_output(s, l) for s, l in zip(seq.split(self.chunk, 1), length.split(self.chunk))])
+        if order is not None:
+            h = h[torch.argsort(order)]
+            length = length[torch.argsort(order)]
         h = torch.where((length > 0).unsqueeze(-1), h, torch.zeros((), dtype=h.dtype))
         return h.reshape(*lead, self.hidden)
 
-    def _last_output(self, seq: torch.Tensor, last: torch.Tensor) -> torch.Tensor:
-        out, _ = self.lstm(seq)  # [N, m, hidden], h0 = c0 = 0
+    def _last_output(self, seq: torch.Tensor, length: torch.Tensor) -> torch.Tensor:
+        """Output at each sequence's last real row, running ``max(length)`` LSTM steps."""
+        steps = max(int(length.max()), 1)
+        out, _ = self.lstm(seq[:steps])  # [steps, m, hidden], h0 = c0 = 0
+        last = (length - 1).clamp_min(0)
         return out.gather(0, last.view(1, -1, 1).expand(1, -1, self.hidden)).squeeze(0)
 
     def forward(self, self_state: torch.Tensor, rows: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
