@@ -212,3 +212,37 @@ def test_sigkill_then_resume_continues_from_checkpoint(tmp_path):
     assert done["phase"] == "done" and done["episodes"] == at_kill + every
     net, payload = load_planner(out / "planner.pt")
     assert payload["meta"]["resumed_from_episode"] == at_kill
+
+
+def test_init_checkpoint_fine_tunes_from_a_planner_instead_of_imitation(tmp_path):
+    from torchrl_daecrit.training.checkpoints import save_planner
+    from torchrl_daecrit.training.value_rl import ValueTrainer
+
+    torch.manual_seed(123)
+    src = make_value_net("crit_lstm")
+    save_planner(tmp_path / "init.pt", src, net="crit_lstm")
+    cfg = load_recipe(TINY, [f"init.checkpoint={tmp_path / 'init.pt'}", "imitation.episodes=0", "rl.episodes=0",
+                             "final_eval.cases=0", "validation.every=0"])
+    trainer = ValueTrainer(cfg, tmp_path / "run", quiet=True)
+    meta = trainer.run()
+    assert meta["init_checkpoint"] == str(tmp_path / "init.pt") and meta["il_counts"] is None
+    net, _ = load_planner(tmp_path / "run" / "planner.pt")
+    for (k, a), b in zip(src.state_dict().items(), net.state_dict().values()):
+        torch.testing.assert_close(a, b, msg=k)
+    # the target network starts from the loaded weights too
+    for k, v in trainer.loss.target_value_network_params.flatten_keys(".").items():
+        torch.testing.assert_close(v.data, trainer.loss.value_network_params.flatten_keys(".")[k].data, msg=k)
+    assert any(not torch.equal(a, b) for a, b in zip(src.state_dict().values(), make_value_net("crit_lstm").state_dict().values()))
+
+
+def test_init_checkpoint_errors_name_the_problem(tmp_path):
+    with pytest.raises(ValueError, match="imitation.episodes"):
+        load_recipe(TINY, ["init.checkpoint=x.pt"])
+    from torchrl_daecrit.training.checkpoints import save_planner
+    from torchrl_daecrit.training.value_rl import ValueTrainer
+
+    save_planner(tmp_path / "cadrl.pt", make_value_net("cadrl"), net="cadrl")
+    for path, needle in [(tmp_path / "missing.pt", "missing.pt"), (tmp_path / "cadrl.pt", "cadrl")]:
+        cfg = load_recipe(TINY, [f"init.checkpoint={path}", "imitation.episodes=0", "rl.episodes=0", "final_eval.cases=0"])
+        with pytest.raises((ValueError, FileNotFoundError), match=needle):
+            ValueTrainer(cfg, tmp_path / "run", quiet=True).run()

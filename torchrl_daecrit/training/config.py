@@ -39,6 +39,9 @@ DEFAULTS: dict[str, Any] = {
         "checkpoint": None,
         "history": "oracle",
     },
+    "init": {  # warm start: a planner checkpoint replaces the imitation stage (fine-tuning)
+        "checkpoint": None,
+    },
     "imitation": {
         "episodes": 3000,
         "epochs": 50,
@@ -102,7 +105,7 @@ _CHOICES = {
     "defense.name": ("none", "dae", "kalman", "ssr", "pid_piper", "delorean"),
     "defense.history": ("oracle", "recursive", "received"),
 }
-_NULLABLE = {"defense.checkpoint"}
+_NULLABLE = {"defense.checkpoint", "init.checkpoint"}
 #: Keys whose value must be strictly greater than the range's lower bound.
 _POSITIVE = {"imitation.lr", "rl.lr"}
 #: Defenses that load a checkpoint file.
@@ -174,6 +177,10 @@ def _check_combination(cfg: dict) -> None:
     if rl["batch_size"] > rl["capacity"]:
         raise ValueError(f"config key 'rl.batch_size'={rl['batch_size']} is larger than 'rl.capacity'={rl['capacity']}: "
                          "the replay memory could never fill a batch; need batch_size <= capacity")
+    init = cfg["init"]["checkpoint"]
+    if init is not None and cfg["imitation"]["episodes"] > 0:
+        raise ValueError(f"config key 'init.checkpoint'={init!r} replaces the imitation stage, but "
+                         f"'imitation.episodes'={cfg['imitation']['episodes']}; set imitation.episodes=0 to fine-tune")
     d = cfg["defense"]
     if d["checkpoint"] is not None and d["name"] not in _DEFENSES_WITH_CHECKPOINT:
         raise ValueError(f"config key 'defense.checkpoint'={d['checkpoint']!r} is not used by defense.name={d['name']!r}; "

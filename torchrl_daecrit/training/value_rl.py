@@ -46,7 +46,7 @@ from ..models.registry import make_value_net
 from ..planning.exploration import EpsilonGreedy, with_exploration
 from ..planning.lookahead import LookaheadPolicy
 from ..checkpoint_io import atomic_write_json, atomic_write_text, load_state_into
-from .checkpoints import load_train_state, save_planner, save_train_state
+from .checkpoints import load_planner_into, load_train_state, save_planner, save_train_state
 from .imitation import collect_demonstrations, fit_imitation
 from .loss import OBS_KEYS, ValueLoss
 
@@ -190,6 +190,15 @@ class ValueTrainer:
     # ------------------------------------------------------------------ stages
     def _imitation(self) -> None:
         c = self.cfg["imitation"]
+        init = self.cfg["init"]["checkpoint"]
+        if init is not None:  # fine-tuning: start RL from a trained planner instead of imitation
+            load_planner_into(self.value_net, init)
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore", UserWarning)
+                self.updater.init_()
+            self.state.update(phase="il_done", init_checkpoint=str(init))
+            self._save()
+            return
         if c["episodes"] == 0:
             self.state["phase"] = "il_done"
             return
@@ -337,6 +346,7 @@ class ValueTrainer:
             "wall_s_rl": self.state["wall_s"],
             "il_total_s": self.state.get("il_total_s"),
             "il_counts": self.state.get("il_counts"),
+            "init_checkpoint": self.state.get("init_checkpoint"),
             "final_eval": {"cases": fe["cases"], "seed": fe["seed"], "obstacles": self.cfg["env"]["obstacles"], **final},
             "validation": self.state["validation"],
         }
