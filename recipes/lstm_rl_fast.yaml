@@ -6,4 +6,5 @@ env: {obstacles: [1, 10], batch: 32}
 imitation: {episodes: 1000, epochs: 15}
 rl: {episodes: 5000, batches_per_episode: 10, store_timeouts: true}
 validation: {every: 1000, cases: 200}
+checkpoint: {every: 500}
 final_eval: {cases: 500}
