@@ -25,11 +25,11 @@ import dataclasses
 import hashlib
 import json
 import os
-import tempfile
 from pathlib import Path
 from typing import Callable, Iterable
 
 from .. import __version__
+from ..checkpoint_io import atomic_write_json
 from .config import EvalConfig
 
 __all__ = [
@@ -134,19 +134,6 @@ def run_cell(cell: dict, policy_cache: dict | None = None) -> dict:
             policy_cache[ident] = (policy, mode)
     res = evaluate_set(cfg, int(cell["set"]), policy, mode)
     return {"key": cell_key(cell), "cell": dict(cell), "version": __version__, **res}
-
-
-def _write_atomic(path: Path, data: dict) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "w") as fh:
-            json.dump(data, fh)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
 
 
 def _read_done(cells_dir: Path | None, cell: dict) -> dict | None:
@@ -309,7 +296,7 @@ def run_cells(
         i = todo[j]
         results[i] = res
         if folder is not None:
-            _write_atomic(folder / f"{res['key']}.json", res)
+            atomic_write_json(folder / f"{res['key']}.json", res, indent=None)
 
     failed = []
     if todo:

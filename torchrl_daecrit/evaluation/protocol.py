@@ -286,7 +286,8 @@ def evaluate_set(cfg: EvalConfig, set_index: int, policy=None, action_mode: str 
     }
 
 
-def _mean_sd(vals: list) -> tuple[float | None, float | None]:
+def mean_sd(vals: list) -> tuple[float | None, float | None]:
+    """Mean and SD (ddof 1) of the non-None values; None where undefined (no value; one value for the SD)."""
     finite = [v for v in vals if v is not None]
     mean = float(np.mean(finite)) if finite else None
     sd = float(np.std(finite, ddof=1)) if len(finite) > 1 else None
@@ -302,14 +303,14 @@ def aggregate_sets(sets: list[dict]) -> dict:
     out = {}
     for m in METRICS:
         vals = [s["metrics"][m] for s in sets]
-        mean, sd = _mean_sd(vals)
+        mean, sd = mean_sd(vals)
         out[m] = {"mean": mean, "sd": sd, "per_set": vals}
     per_robot = {}
     if sets and all("per_robot" in s for s in sets):
         k = len(sets[0]["per_robot"][PER_ROBOT_METRICS[0]])
         for m in PER_ROBOT_METRICS:
             per_set = [s["per_robot"][m] for s in sets]
-            stats = [_mean_sd([p[i] for p in per_set]) for i in range(k)]
+            stats = [mean_sd([p[i] for p in per_set]) for i in range(k)]
             per_robot[m] = {"mean": [a for a, _ in stats], "sd": [b for _, b in stats], "per_set": per_set}
     out["per_robot"] = per_robot
     return out

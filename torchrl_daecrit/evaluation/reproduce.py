@@ -29,14 +29,15 @@ tables say which.
 """
 from __future__ import annotations
 
-import subprocess
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
 from .. import __version__
 from .config import DAE_HISTORIES, EvalConfig
-from .executors import _write_atomic, file_sha256, make_cell, pending_cells, run_cells
+from ..checkpoint_io import atomic_write_json
+from ..provenance import git_commit
+from .executors import file_sha256, make_cell, pending_cells, run_cells
 from .planners import CHECKPOINT_DIR
 from .tables import BUILDERS, PAPER_TABLE1, Table, summarize
 
@@ -216,7 +217,7 @@ def required_files(rows: list[dict]) -> list[Path]:
     return [Path(p) for p in seen]
 
 
-def _check_files(name: str, rows: list[dict]) -> None:
+def check_files(name: str, rows: list[dict]) -> None:
     missing = [str(p) for p in required_files(rows) if not p.is_file()]
     if missing:
         raise MissingCheckpoints(
@@ -245,15 +246,6 @@ def aggregate(name: str, rows: list[dict], results: list[dict], owner: list[int]
 
 
 # --------------------------------------------------------------------------- helpers
-def _commit() -> str | None:
-    try:
-        out = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=Path(__file__).resolve().parent,
-                             capture_output=True, text=True, timeout=10)
-        return out.stdout.strip() or None
-    except (OSError, subprocess.SubprocessError):
-        return None
-
-
 def _trained_with(path: str) -> str:
     """What the planner checkpoint says it was trained with (for the notes)."""
     try:
@@ -269,7 +261,7 @@ def _trained_with(path: str) -> str:
     return f"trained with defense {d.get('name')!r}" + (f" (history {d['history']!r})" if d.get("history") else "")
 
 
-def _file_notes(rows: list[dict]) -> list[str]:
+def file_notes(rows: list[dict]) -> list[str]:
     notes = []
     for p in required_files(rows):
         sha = (file_sha256(p) or "")[:12]
@@ -288,7 +280,7 @@ def _size_note(name: str, opts: ReproduceOptions) -> str:
 def _run_rows(name: str, rows: list[dict], opts: ReproduceOptions) -> tuple[list[dict], list[int], dict]:
     from .protocol import preflight
 
-    _check_files(name, rows)
+    check_files(name, rows)
     for r in rows:  # every configuration error before any episode runs
         preflight(EvalConfig(**{**r["config"], "sets": 1, "cases": 1}))
     cells, owner = experiment_cells(rows)
@@ -311,7 +303,7 @@ def _meta(name: str, opts: ReproduceOptions, stats: dict) -> dict:
     return {"experiment": name, "quick": opts.quick, "sizes": {"sets": sets, "cases": cases},
             "paper_sizes": dict(zip(("sets", "cases"), FULL_SIZES.get(name, (None, None)))),
             "seed": opts.seed, "dae_history": opts.dae_history, "command": opts.command, "version": __version__,
-            "commit": _commit(), **stats}
+            "commit": git_commit(), **stats}
 
 
 _TABLE_NOTES = {
@@ -339,7 +331,7 @@ def _write_table(name: str, opts: ReproduceOptions, table: Table, rows, summarie
     header = f"<!-- {opts.command or 'daecrit reproduce ' + name} -->\n" if opts.command else ""
     md.write_text(header + table.to_markdown())
     csv_path.write_text(table.to_csv())
-    _write_atomic(js, {**_meta(name, opts, stats), "table": table.to_dict(),
+    atomic_write_json(js, {**_meta(name, opts, stats), "table": table.to_dict(),
                        "rows": [{"id": r["id"], "labels": r["labels"], "config": {**r["config"], "obstacles": list(r["config"]["obstacles"])},
                                  "summary": s} for r, s in zip(rows, summaries)]})
     return {"markdown": str(md), "csv": str(csv_path), "json": str(js), "table": table}
@@ -351,7 +343,7 @@ def run_table(name: str, opts: ReproduceOptions) -> dict:
     results, owner, stats = _run_rows(name, rows, opts)
     notes = [_size_note(name, opts), *_TABLE_NOTES.get(name, []),
              f"DAE history mode of the DAE rows: {opts.dae_history}" + (" (the paper's setting)" if opts.dae_history == "oracle" else ""),
-             *_file_notes(rows)]
+             *file_notes(rows)]
     table, summaries = aggregate(name, rows, results, owner, notes)
     return _write_table(name, opts, table, rows, summaries, stats)
 
@@ -370,7 +362,7 @@ def run_fig6(opts: ReproduceOptions) -> dict:
     sets, cases = opts.sizes("fig6")
     png = plot_fig6(per_set, opts.out / "fig6.png", paper,
                     title=f"Fig. 6: Biased(2) attack, {sets} sets x {cases} cases, DAE history {opts.dae_history}")
-    _write_atomic(opts.out / "fig6.json", {**_meta("fig6", opts, stats), "per_set": per_set, "paper_means": paper})
+    atomic_write_json(opts.out / "fig6.json", {**_meta("fig6", opts, stats), "per_set": per_set, "paper_means": paper})
     return {"png": str(png), "json": str(opts.out / "fig6.json")}
 
 
@@ -389,7 +381,7 @@ def run_fig7(opts: ReproduceOptions) -> dict:
         method = "DAE-Crit-LSTM" if dae else "Crit-LSTM"
         panels_spec.append((tag, method, attacked, dae, cfg))
     rows = [{"config": c} for *_, c in panels_spec]
-    _check_files("fig7", rows)
+    check_files("fig7", rows)
     t0 = time.perf_counter()
     panels, record = [], []
     for tag, method, attacked, dae, c in panels_spec:
@@ -410,7 +402,7 @@ def run_fig7(opts: ReproduceOptions) -> dict:
                        "robot_path": traj.robots[:, 0].tolist(), "config": {**c, "obstacles": list(c["obstacles"])}})
     png = plot_fig7(panels, opts.out / "fig7.png",
                     title="Fig. 7: robot (0,-4)->(0,4); obstacle goals (4,-4), (-4,-4), (-4,4), (4,4); ORCA obstacles")
-    _write_atomic(opts.out / "fig7.json", {**_meta("fig7", opts, {"wall_time_s": time.perf_counter() - t0}),
+    atomic_write_json(opts.out / "fig7.json", {**_meta("fig7", opts, {"wall_time_s": time.perf_counter() - t0}),
                                            "panels": record})
     return {"png": str(png), "json": str(opts.out / "fig7.json"), "outcomes": {r["panel"]: r["outcome"] for r in record}}
 
@@ -420,7 +412,7 @@ def _check_experiment(name: str, opts: ReproduceOptions) -> None:
         rows = [{"config": _planner_row(opts, "crit_lstm", dae)} for dae in (False, True)]
     else:
         rows = experiment_rows(name, opts)
-    _check_files(name, rows)
+    check_files(name, rows)
 
 
 def reproduce(names: list[str] | tuple[str, ...] | str, opts: ReproduceOptions) -> dict:

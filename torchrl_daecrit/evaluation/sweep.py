@@ -32,7 +32,9 @@ import yaml
 
 from .. import __version__
 from .config import EvalConfig, parse_obstacle_range
-from .executors import CellsFailed, _write_atomic, pending_cells, run_cells
+from ..checkpoint_io import atomic_write_json
+from ..provenance import git_commit
+from .executors import CellsFailed, pending_cells, run_cells
 from .tables import Column, Table, summarize
 
 __all__ = ["SPEC_KEYS", "load_spec", "validate_spec", "sweep_rows", "run_sweep", "write_failure_report"]
@@ -230,7 +232,7 @@ def write_failure_report(path: str | Path, err: CellsFailed | None) -> None:
     if err is None:
         path.unlink(missing_ok=True)
     else:
-        _write_atomic(path, err.to_dict())
+        atomic_write_json(path, err.to_dict())
 
 
 def run_sweep(spec: dict | str | Path, out: str | Path, executor: str = "local", workers: int | None = None,
@@ -249,12 +251,12 @@ def run_sweep(spec: dict | str | Path, out: str | Path, executor: str = "local",
         CellsFailed: after every other cell is done; ``OUT/failed_cells.json`` names the failed ones.
     """
     from .protocol import preflight
-    from .reproduce import _check_files, _commit, _file_notes, experiment_cells
+    from .reproduce import check_files, experiment_cells, file_notes
 
     spec = load_spec(spec) if isinstance(spec, (str, Path)) else validate_spec(spec)
     out = Path(out)
     rows = sweep_rows(spec)
-    _check_files("the sweep", rows)
+    check_files("the sweep", rows)
     for r in rows:  # every configuration error before any episode runs
         try:
             preflight(EvalConfig(**{**r["config"], "sets": 1, "cases": 1}))
@@ -276,16 +278,16 @@ def run_sweep(spec: dict | str | Path, out: str | Path, executor: str = "local",
              "cell_wall_time_s": sum(r["wall_time_s"] for r in results)}
     summaries = [summarize([res for res, o in zip(results, owner) if o == i]) for i in range(len(rows))]
     notes = [f"{spec['sets']} test sets x {spec['cases']} cases per row; SDs over test sets (ddof 1)",
-             *_file_notes(rows)]
+             *file_notes(rows)]
     table = _table(spec["name"], rows, summaries, notes)
     out.mkdir(parents=True, exist_ok=True)
     header = f"<!-- {command} -->\n" if command else ""
     (out / "sweep.md").write_text(header + table.to_markdown())
     (out / "sweep.csv").write_text(table.to_csv())
     meta = {"experiment": "sweep", "name": spec["name"], "spec": spec, "command": command, "version": __version__,
-            "commit": _commit(), **stats}
+            "commit": git_commit(), **stats}
     rows_out = [{"id": r["id"], "labels": r["labels"], "config": {**r["config"], "obstacles": list(r["config"]["obstacles"])},
                  "summary": s} for r, s in zip(rows, summaries)]
-    _write_atomic(out / "sweep.json", {**meta, "table": table.to_dict(), "rows": rows_out})
+    atomic_write_json(out / "sweep.json", {**meta, "table": table.to_dict(), "rows": rows_out})
     return {"json": str(out / "sweep.json"), "markdown": str(out / "sweep.md"), "csv": str(out / "sweep.csv"),
             "table": table, "stats": stats}

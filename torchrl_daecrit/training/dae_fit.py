@@ -22,7 +22,6 @@ from __future__ import annotations
 import argparse
 import json
 import shlex
-import subprocess
 import sys
 import time
 from dataclasses import asdict, dataclass
@@ -35,6 +34,7 @@ from torchrl.record.loggers import TensorboardLogger
 
 from torchrl_daecrit.attacks import Biased, Percentage, ZeroReplacement
 from torchrl_daecrit.defenses.checkpoint import write_json_atomic
+from torchrl_daecrit.provenance import git_commit
 from torchrl_daecrit.defenses.dae import DAE, dae_loss
 from torchrl_daecrit.defenses.pid_piper import PIDPiperLSTM
 from torchrl_daecrit.defenses.ssr import SSRModel
@@ -227,15 +227,6 @@ def fit_pid_piper(train: OrcaData, val: OrcaData, cfg: PIDPiperFitConfig = PIDPi
 
 
 # ----------------------------------------------------------------------------- CLI
-def _git_commit() -> str | None:
-    try:
-        out = subprocess.run(["git", "rev-parse", "HEAD"], capture_output=True, text=True, timeout=10,
-                             cwd=Path(__file__).resolve().parent)
-        return out.stdout.strip() or None if out.returncode == 0 else None
-    except (OSError, subprocess.SubprocessError):
-        return None
-
-
 def _strip_logs(report: dict, keep_every: int = 5) -> dict:
     """The sidecar keeps a thinned loss log (every ``keep_every``-th entry) to stay small."""
     out = dict(report)
@@ -377,7 +368,7 @@ def main(argv: list[str] | None = None) -> int:
     fit_s = time.perf_counter() - t1
     out = Path(cfg["out"])
     command = "python -m torchrl_daecrit.training.dae_fit " + " ".join(shlex.quote(a) for a in argv)
-    meta = {"command": command, "git_commit": _git_commit(), "summary": summary, "config": cfg}
+    meta = {"command": command, "git_commit": git_commit(short=False), "summary": summary, "config": cfg}
     model.save(out, meta=meta)
     sidecar = {"checkpoint": out.name, "model": cfg["model"], "command": command, "config": cfg,
                "git_commit": meta["git_commit"], "created": time.strftime("%Y-%m-%dT%H:%M:%S%z"),

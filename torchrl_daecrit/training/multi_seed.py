@@ -21,7 +21,7 @@ from pathlib import Path
 import yaml
 
 from .. import __version__
-from ..evaluation.executors import _write_atomic
+from ..checkpoint_io import atomic_write_json
 from .config import load_recipe
 
 __all__ = ["parse_seeds", "train_seeds", "seed_statistics", "SeedsFailed", "SUMMARY_METRICS"]
@@ -59,14 +59,14 @@ def parse_seeds(text: str | list) -> list[int]:
     return seeds
 
 
-def _mean_sd(vals: list):
-    from ..evaluation.protocol import _mean_sd
+def mean_sd(vals: list):
+    from ..evaluation.protocol import mean_sd
 
-    return _mean_sd(vals)
+    return mean_sd(vals)
 
 
 def _stat(vals: list) -> dict:
-    mean, sd = _mean_sd(vals)
+    mean, sd = mean_sd(vals)
     return {"mean": mean, "sd": sd, "per_seed": vals}
 
 
@@ -233,7 +233,7 @@ def train_seeds(recipe: str | Path, overrides: list[str], seeds: list[int], out:
     }
     out.mkdir(parents=True, exist_ok=True)
     path = out / "seeds.json"
-    _write_atomic(path, summary)
+    atomic_write_json(path, summary)
     if failures:
         raise SeedsFailed(failures, path)
     summary["path"] = str(path)

@@ -23,7 +23,6 @@ from __future__ import annotations
 
 import copy
 import math
-import subprocess
 import time
 import warnings
 from pathlib import Path
@@ -46,6 +45,7 @@ from ..models.registry import make_value_net
 from ..planning.exploration import EpsilonGreedy, with_exploration
 from ..planning.lookahead import LookaheadPolicy
 from ..checkpoint_io import atomic_write_json, atomic_write_text, load_state_into
+from ..provenance import git_commit
 from .checkpoints import load_planner_into, load_train_state, save_planner, save_train_state
 from .imitation import collect_demonstrations, fit_imitation
 from .loss import OBS_KEYS, ValueLoss
@@ -56,14 +56,6 @@ __all__ = ["ValueTrainer", "RL_DOMAIN", "IL_DOMAIN"]
 RL_DOMAIN = 0
 IL_DOMAIN = 1_000_003
 NEXT_KEYS = (*OBS_KEYS, K.REWARD, K.TERMINATED)
-
-
-def _git_commit() -> str:
-    try:
-        return subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True, timeout=5,
-                              cwd=Path(__file__).resolve().parent).stdout.strip() or "unknown"
-    except Exception:  # pragma: no cover - no git
-        return "unknown"
 
 
 class _Progress:
@@ -338,7 +330,7 @@ class ValueTrainer:
         final = self.validate(fe["cases"], fe["seed"], self.cfg["env"]["obstacles"]) if fe["cases"] else {}
         meta = {
             "recipe": self.cfg["name"],
-            "commit": _git_commit(),
+            "commit": git_commit() or "unknown",
             "version": __version__,
             "episodes": self.state["episodes"],
             "resumed_from_episode": resumed_from,
