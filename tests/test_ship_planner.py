@@ -1,0 +1,42 @@
+"""scripts/ship_planner.py: a finished run's planner lands in checkpoints/ with a sidecar that says how to remake it."""
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import torch
+
+from torchrl_daecrit.models.registry import make_value_net
+from torchrl_daecrit.training.checkpoints import load_planner, save_planner
+
+SCRIPT = Path(__file__).resolve().parents[1] / "scripts" / "ship_planner.py"
+
+
+def _run(*args):
+    return subprocess.run([sys.executable, str(SCRIPT), *map(str, args)], capture_output=True, text=True, timeout=120)
+
+
+def test_ships_weights_and_sidecar(tmp_path):
+    run = tmp_path / "runs" / "cadrl_fast"
+    run.mkdir(parents=True)
+    torch.manual_seed(5)
+    net = make_value_net("cadrl")
+    save_planner(run / "planner.pt", net, net="cadrl")
+    metrics = {"recipe": "cadrl_fast", "commit": "abc1234", "episodes": 5024, "updates": 50240, "wall_s_rl": 1306.04,
+               "il_total_s": 40.0, "il_counts": {"success": 900}, "final_eval": {"cases": 500, "success": 0.986},
+               "validation": [{"episode": 1024, "success": 0.84}]}
+    (run / "metrics.json").write_text(json.dumps(metrics))
+    proc = _run(run, "cadrl", "--dest", tmp_path / "ck", "--note", "loaded")
+    assert proc.returncode == 0, proc.stderr
+    side = json.loads((tmp_path / "ck" / "cadrl.json").read_text())
+    assert side["command"] == "daecrit train recipes/cadrl_fast.yaml --out runs/cadrl_fast --quiet"
+    assert side["final_eval"]["success"] == 0.986 and side["episodes"] == 5024 and side["note"] == "loaded"
+    shipped, _ = load_planner(tmp_path / "ck" / "cadrl.pt")
+    for a, b in zip(net.state_dict().values(), shipped.state_dict().values()):
+        assert torch.equal(a, b)
+
+
+def test_unfinished_run_is_a_clear_error(tmp_path):
+    proc = _run(tmp_path / "nope", "cadrl", "--dest", tmp_path / "ck")
+    assert proc.returncode != 0 and "planner.pt" in proc.stderr and "Traceback" not in proc.stderr
+    assert not (tmp_path / "ck").exists()
