@@ -123,19 +123,24 @@ def table(paths: list[str], metric: str = "success", first_sets: int | None = No
     ``first_sets`` restricts every cell to its first test sets (to compare runs of
     different lengths on the same cases); ``sd`` adds the SD over sets.
     """
-    rows, cols = [], []
+    rows: dict[str, dict] = {}  # one row per defense and protocol; files with the same protocol are merged
+    cols = []
     for p in paths:
         data = json.loads(Path(p).read_text())
         proto = data["protocol"]
         n_sets = proto["sets"] if first_sets is None else min(first_sets, proto["sets"])
         tag = f"{proto['scenario']}, {proto['robots']} robot(s), {n_sets}x{proto['cases']}"
         for d, cells in data["results"].items():
-            rows.append((f"{d} [{tag}]", cells))
+            ck = (proto.get("dae_checkpoint") if d.startswith("dae_") else None) or proto.get("checkpoint")
+            planner = Path(ck).stem if ck else proto.get("planner", "?")
+            row = rows.setdefault(f"{d} [{planner}; {tag}]", {})
+            for c, cell in cells.items():
+                row.setdefault(c, cell)
             cols.extend(c for c in cells if c not in cols)
     order = [c for c in CONDITIONS if c in cols]
     head = "| defense [protocol] | " + " | ".join(order) + " |\n|---|" + "---|" * len(order) + "\n"
     return head + "".join(f"| {r} | " + " | ".join(_fmt(cells.get(c), metric, first_sets, sd) for c in order)
-                          + " |\n" for r, cells in rows)
+                          + " |\n" for r, cells in rows.items())
 
 
 def main(argv: list[str] | None = None) -> int:
