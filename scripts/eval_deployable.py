@@ -132,7 +132,7 @@ def table(paths: list[str], metric: str = "success", first_sets: int | None = No
         tag = f"{proto['scenario']}, {proto['robots']} robot(s), {n_sets}x{proto['cases']}"
         for d, cells in data["results"].items():
             ck = (proto.get("dae_checkpoint") if d.startswith("dae_") else None) or proto.get("checkpoint")
-            planner = Path(ck).stem if ck else proto.get("planner", "?")
+            planner = "orca" if proto.get("planner") == "orca" else Path(ck).stem if ck else proto.get("planner", "?")
             row = rows.setdefault(f"{d} [{planner}; {tag}]", {})
             for c, cell in cells.items():
                 row.setdefault(c, cell)
