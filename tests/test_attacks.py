@@ -10,9 +10,10 @@ import torch
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from tensordict import TensorDict, TensorDictBase
-from torchrl.data import Binary, Categorical, Composite, Unbounded
-from torchrl.envs import Compose, EnvBase, RewardSum, Transform, TransformedEnv
+from torchrl.envs import Compose, RewardSum, Transform, TransformedEnv
 from torchrl.envs.utils import check_env_specs
+
+from mocks import LinearMockCrowd
 
 from torchrl_daecrit import keys as K
 from torchrl_daecrit.attacks import (
@@ -37,92 +38,13 @@ PAD = 123.0  # value of padding rows in the mock env, so that any write to them 
 
 
 # --------------------------------------------------------------------------- mock env
-class MockCrowd(EnvBase):
-    """Tiny batched env: obstacles move linearly, per-row episode lengths, padded rows.
-
-    Leading dims of an observation: ``[B]`` (``num_robots=1``) or ``[B, R]``.
-    """
+class MockCrowd(LinearMockCrowd):
+    """The shared mock (tests/mocks.py) with this file's defaults: 5 slots, lengths 5 + i, reward 1."""
 
     def __init__(self, batch_size: int = 4, n: int = 5, num_robots: int = 1, lengths=None, seed: int = 0, dt=0.25):
-        super().__init__(batch_size=torch.Size([batch_size]))
-        self.n, self.R, self.dt = n, num_robots, dt
-        self.b = (batch_size,) if num_robots == 1 else (batch_size, num_robots)
-        self.lengths = torch.tensor(lengths if lengths is not None else [5 + i for i in range(batch_size)])
-        self.rng = torch.Generator().manual_seed(seed)
-        b, B = self.b, self.batch_size
-        self.p0 = torch.zeros(*b, n, 2)
-        self.v = torch.zeros(*b, n, 2)
-        self.mask = torch.zeros(*b, n, dtype=torch.bool)
-        self.t = torch.zeros(batch_size, dtype=torch.int64)
-        obs = {
-            K.ROBOT_STATE: Unbounded(shape=(*b, 9)),
-            K.OBS_POS: Unbounded(shape=(*b, n, 2)),
-            K.OBS_VEL: Unbounded(shape=(*b, n, 2)),
-            K.OBS_RADIUS: Unbounded(shape=(*b, n)),
-            K.OBS_MASK: Binary(n=n, shape=(*b, n), dtype=torch.bool),
-            K.STEP_COUNT: Unbounded(shape=(*b, 1), dtype=torch.int64),
-            **{k: Unbounded(shape=(*b, n, 2)) for k in K.TRUTH_KEYS},
-        }
-        self.observation_spec = Composite(obs, shape=B)
-        self.action_spec = Unbounded(shape=(*b, 2))
-        self.reward_spec = Unbounded(shape=(*b, 1))
-        flag = lambda: Categorical(2, shape=(batch_size, 1), dtype=torch.bool)  # noqa: E731
-        self.done_spec = Composite(done=flag(), terminated=flag(), truncated=flag(), shape=B)
-
-    def _set_seed(self, seed):
-        self.rng = torch.Generator().manual_seed(0 if seed is None else seed)
-
-    def _obs(self):
-        b, n = self.b, self.n
-        t = self.t.reshape(-1, *([1] * (len(b) - 1)), 1, 1).float()
-        pos = self.p0 + self.v * t * self.dt
-        prev = self.p0 + self.v * (t - 1).clamp_min(0) * self.dt
-        m = self.mask.unsqueeze(-1)
-        pad = torch.full_like(pos, PAD)
-        pos, prev = torch.where(m, pos, pad), torch.where(m, prev, pad)
-        vel = torch.where(m, self.v, torch.zeros_like(self.v))
-        step = self.t.reshape(-1, *([1] * (len(b) - 1)), 1).expand(*b, 1).clone()
-        robot = torch.zeros(*b, 9)
-        robot[..., K.RS_PY] = -4.0 + self.t.reshape(-1, *([1] * (len(b) - 1))).float() * 0.25
-        done = (self.t >= self.lengths).unsqueeze(-1)
-        return TensorDict(
-            {
-                K.ROBOT_STATE: robot,
-                K.OBS_POS: pos.clone(),
-                K.OBS_VEL: vel.clone(),
-                K.OBS_RADIUS: torch.full((*b, n), 0.3),
-                K.OBS_MASK: self.mask.clone(),
-                K.STEP_COUNT: step,
-                K.TRUE_POS: pos.clone(),
-                K.TRUE_VEL: vel.clone(),
-                K.TRUE_PREV_POS: prev,
-                K.TRUE_PREV_VEL: vel.clone(),
-                "done": done,
-                "terminated": done.clone(),
-                "truncated": torch.zeros_like(done),
-            },
-            batch_size=self.batch_size,
-        )
-
-    def _reset(self, td=None, **kw):
-        rows = torch.ones(self.batch_size, dtype=torch.bool)
-        if td is not None and "_reset" in td.keys():
-            rows = td.get("_reset").reshape(-1)
-        for r in rows.nonzero().flatten().tolist():
-            n = self.n
-            count = int(torch.randint(1, n + 1, (1,), generator=self.rng))
-            self.p0[r] = torch.rand(self.p0[r].shape, generator=self.rng) * 8 - 4
-            self.v[r] = torch.rand(self.v[r].shape, generator=self.rng) * 2 - 1
-            self.mask[r] = False
-            self.mask[r, ..., :count] = True
-            self.t[r] = 0
-        return self._obs()
-
-    def _step(self, td):
-        self.t = self.t + 1
-        out = self._obs()
-        out.set(K.REWARD, torch.ones(*self.b, 1))
-        return out
+        lengths = [5 + i for i in range(batch_size)] if lengths is None else lengths
+        super().__init__(batch_size, n, num_robots, lengths=lengths, seed=seed, pad=PAD, min_padding=0, dt=dt,
+                         reward=1.0)
 
 
 def make_env(attack, **kw) -> TransformedEnv:

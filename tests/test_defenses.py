@@ -11,9 +11,10 @@ from filterpy.kalman import KalmanFilter
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from tensordict import TensorDict
-from torchrl.data import Binary, Categorical, Composite, Unbounded
-from torchrl.envs import Compose, EnvBase, TransformedEnv
+from torchrl.envs import Compose, TransformedEnv
 from torchrl.envs.utils import check_env_specs
+
+from mocks import LinearMockCrowd
 
 from torchrl_daecrit import keys as K
 from torchrl_daecrit.defenses import (
@@ -39,84 +40,12 @@ DT = 0.25
 
 
 # --------------------------------------------------------------------------- mock env
-class MockCrowd(EnvBase):
-    """Tiny batched env: obstacles move linearly, per-row episode lengths, padded rows.
-
-    Observation leading dims ``[B]`` (``num_robots=1``) or ``[B, R]``. Writes the
-    ground-truth keys like the real env (``TRUE_PREV_*`` equal to t at reset).
-    """
+class MockCrowd(LinearMockCrowd):
+    """The shared mock (tests/mocks.py) with this file's defaults: 4 slots, lengths 6 + 2 i."""
 
     def __init__(self, batch_size: int = 4, n: int = 4, num_robots: int = 1, lengths=None, seed: int = 0):
-        super().__init__(batch_size=torch.Size([batch_size]))
-        self.n, self.R = n, num_robots
-        self.b = (batch_size,) if num_robots == 1 else (batch_size, num_robots)
-        self.lengths = torch.tensor(lengths if lengths is not None else [6 + 2 * i for i in range(batch_size)])
-        self.rng = torch.Generator().manual_seed(seed)
-        b = self.b
-        self.p0 = torch.zeros(*b, n, 2)
-        self.v = torch.zeros(*b, n, 2)
-        self.mask = torch.zeros(*b, n, dtype=torch.bool)
-        self.t = torch.zeros(batch_size, dtype=torch.int64)
-        obs = {
-            K.ROBOT_STATE: Unbounded(shape=(*b, 9)),
-            K.OBS_POS: Unbounded(shape=(*b, n, 2)),
-            K.OBS_VEL: Unbounded(shape=(*b, n, 2)),
-            K.OBS_MASK: Binary(n=n, shape=(*b, n), dtype=torch.bool),
-            K.STEP_COUNT: Unbounded(shape=(*b, 1), dtype=torch.int64),
-            **{k: Unbounded(shape=(*b, n, 2)) for k in K.TRUTH_KEYS},
-        }
-        self.observation_spec = Composite(obs, shape=self.batch_size)
-        self.action_spec = Unbounded(shape=(*b, 2))
-        self.reward_spec = Unbounded(shape=(*b, 1))
-        self.done_spec = Composite(
-            {k: Categorical(2, shape=(batch_size, 1), dtype=torch.bool) for k in (K.DONE, K.TERMINATED, K.TRUNCATED)},
-            shape=self.batch_size,
-        )
-
-    def _set_seed(self, seed):
-        self.rng = torch.Generator().manual_seed(0 if seed is None else int(seed))
-
-    def _pos(self, t):
-        tt = t.reshape(-1, *([1] * (len(self.b) + 1))).float() * DT
-        return self.p0 + self.v * tt
-
-    def _obs(self):
-        t = self.t
-        pos, prev = self._pos(t), self._pos((t - 1).clamp_min(0))
-        vel = self.v * self.mask.unsqueeze(-1)
-        prev_vel = torch.where((t > 0).reshape(-1, *([1] * (len(self.b) + 1))), vel, torch.zeros_like(vel))
-        m3 = self.mask.unsqueeze(-1)
-        pad = lambda x: torch.where(m3, x, torch.full_like(x, PAD))  # noqa: E731
-        step = t.reshape(-1, *([1] * (len(self.b) - 1))).expand(*self.b).unsqueeze(-1).clone()
-        done = (t >= self.lengths).unsqueeze(-1)
-        return TensorDict(
-            {
-                K.ROBOT_STATE: torch.zeros(*self.b, 9),
-                K.OBS_POS: pad(pos), K.OBS_VEL: pad(vel), K.OBS_MASK: self.mask.clone(), K.STEP_COUNT: step,
-                K.TRUE_POS: pad(pos), K.TRUE_VEL: pad(vel), K.TRUE_PREV_POS: pad(prev), K.TRUE_PREV_VEL: pad(prev_vel),
-                K.DONE: done, K.TERMINATED: done.clone(), K.TRUNCATED: torch.zeros_like(done),
-            },
-            batch_size=self.batch_size,
-        )
-
-    def _reset(self, td, **kw):
-        rows = torch.ones(self.batch_size[0], dtype=torch.bool)
-        if td is not None and "_reset" in td.keys():
-            rows = td.get("_reset").reshape(-1)
-        for r in rows.nonzero().flatten().tolist():
-            self.p0[r] = torch.rand(self.p0[r].shape, generator=self.rng) * 8 - 4
-            self.v[r] = torch.rand(self.v[r].shape, generator=self.rng) * 2 - 1
-            count = int(torch.randint(1, self.n, (1,), generator=self.rng))  # at least one padding row
-            self.mask[r] = False
-            self.mask[r][..., :count] = True
-            self.t[r] = 0
-        return self._obs()
-
-    def _step(self, td):
-        self.t = self.t + 1
-        out = self._obs()
-        out.set(K.REWARD, torch.zeros(*self.b, 1))
-        return out
+        lengths = [6 + 2 * i for i in range(batch_size)] if lengths is None else lengths
+        super().__init__(batch_size, n, num_robots, lengths=lengths, seed=seed, pad=PAD, min_padding=1, dt=DT)
 
 
 # --------------------------------------------------------------------------- helpers

@@ -8,9 +8,10 @@ import torch
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from tensordict import TensorDict
-from torchrl.data import Binary, Categorical, Composite, Unbounded
-from torchrl.envs import Compose, EnvBase, TransformedEnv
+from torchrl.envs import Compose, TransformedEnv
 from torchrl.envs.utils import check_env_specs
+
+from mocks import LinearMockCrowd
 
 from torchrl_daecrit import keys as K
 from torchrl_daecrit.attacks import ATTACKS, dae_training_mixture
@@ -31,78 +32,11 @@ PAD = 55.0
 
 
 # --------------------------------------------------------------------------- mock env
-class LinearCrowd(EnvBase):
-    """Obstacles in uniform motion (p_t = p_{t-1} + dt v_t exactly), padding rows set to PAD.
-
-    Observation leading dims ``[B]`` or ``[B, R]``; the ground-truth keys as in the real env.
-    """
+class LinearCrowd(LinearMockCrowd):
+    """The shared mock (tests/mocks.py), never done, padding rows set to PAD."""
 
     def __init__(self, batch_size: int = 3, n: int = 4, robots: int = 1, seed: int = 0):
-        super().__init__(batch_size=torch.Size([batch_size]))
-        self.n = n
-        self.b = (batch_size,) if robots == 1 else (batch_size, robots)
-        self.rng = torch.Generator().manual_seed(seed)
-        b = self.b
-        self.p0 = torch.zeros(*b, n, 2)
-        self.v = torch.zeros(*b, n, 2)
-        self.mask = torch.zeros(*b, n, dtype=torch.bool)
-        self.t = torch.zeros(batch_size, dtype=torch.int64)
-        spec = {
-            K.ROBOT_STATE: Unbounded(shape=(*b, 9)),
-            K.OBS_POS: Unbounded(shape=(*b, n, 2)),
-            K.OBS_VEL: Unbounded(shape=(*b, n, 2)),
-            K.OBS_MASK: Binary(n=n, shape=(*b, n), dtype=torch.bool),
-            K.STEP_COUNT: Unbounded(shape=(*b, 1), dtype=torch.int64),
-            **{k: Unbounded(shape=(*b, n, 2)) for k in K.TRUTH_KEYS},
-        }
-        self.observation_spec = Composite(spec, shape=self.batch_size)
-        self.action_spec = Unbounded(shape=(*b, 2))
-        self.reward_spec = Unbounded(shape=(*b, 1))
-        self.done_spec = Composite(
-            {k: Categorical(2, shape=(batch_size, 1), dtype=torch.bool) for k in (K.DONE, K.TERMINATED, K.TRUNCATED)},
-            shape=self.batch_size,
-        )
-
-    def _set_seed(self, seed):
-        self.rng = torch.Generator().manual_seed(0 if seed is None else int(seed))
-
-    def _bcast(self, x):
-        return x.reshape(-1, *([1] * (len(self.b) + 1))).float()
-
-    def _obs(self):
-        t = self.t
-        pos = self.p0 + self.v * self._bcast(t) * DT
-        prev = self.p0 + self.v * self._bcast((t - 1).clamp_min(0)) * DT
-        vel = torch.where(self._bcast(t) > 0, self.v, torch.zeros_like(self.v))
-        m3 = self.mask.unsqueeze(-1)
-        pad = lambda x: torch.where(m3, x, torch.full_like(x, PAD))  # noqa: E731
-        step = t.reshape(-1, *([1] * (len(self.b) - 1))).expand(*self.b).unsqueeze(-1).clone()
-        done = torch.zeros(self.batch_size[0], 1, dtype=torch.bool)
-        return TensorDict(
-            {K.ROBOT_STATE: torch.zeros(*self.b, 9), K.OBS_POS: pad(pos), K.OBS_VEL: pad(vel),
-             K.OBS_MASK: self.mask.clone(), K.STEP_COUNT: step, K.TRUE_POS: pad(pos), K.TRUE_VEL: pad(vel),
-             K.TRUE_PREV_POS: pad(prev), K.TRUE_PREV_VEL: pad(vel), K.DONE: done, K.TERMINATED: done.clone(),
-             K.TRUNCATED: done.clone()},
-            batch_size=self.batch_size,
-        )
-
-    def _reset(self, td, **kw):
-        rows = torch.ones(self.batch_size[0], dtype=torch.bool)
-        if td is not None and "_reset" in td.keys():
-            rows = td.get("_reset").reshape(-1)
-        for r in rows.nonzero().flatten().tolist():
-            self.p0[r] = torch.rand(self.p0[r].shape, generator=self.rng) * 8 - 4
-            self.v[r] = torch.rand(self.v[r].shape, generator=self.rng) * 2 - 1
-            self.mask[r] = False
-            self.mask[r][..., : int(torch.randint(1, self.n, (1,), generator=self.rng))] = True
-            self.t[r] = 0
-        return self._obs()
-
-    def _step(self, td):
-        self.t = self.t + 1
-        out = self._obs()
-        out.set(K.REWARD, torch.zeros(*self.b, 1))
-        return out
+        super().__init__(batch_size, n, robots, lengths=None, seed=seed, pad=PAD, min_padding=1, dt=DT)
 
 
 def _obs(pos, vel, t, mask=None, **extra) -> TensorDict:
