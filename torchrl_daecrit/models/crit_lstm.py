@@ -77,12 +77,10 @@ class SortedLSTMValue(nn.Module):
         # its longest member (the steps after a sequence's last real row never reach its output).
         uniform = bool(length.min() == length.max())
         order = None if uniform else torch.argsort(length, descending=True, stable=True)
+        seq_s, len_s = (seq, length) if order is None else (seq[:, order], length[order])
+        h = torch.cat([self._last_output(s, l) for s, l in zip(seq_s.split(self.chunk, 1), len_s.split(self.chunk))])
         if order is not None:
-            seq, length = seq[:, order], length[order]
-        h = torch.cat([self._last_output(s, l) for s, l in zip(seq.split(self.chunk, 1), length.split(self.chunk))])
-        if order is not None:
-            h = h[torch.argsort(order)]
-            length = length[torch.argsort(order)]
+            h = h[torch.argsort(order)]  # back to the input order
         h = torch.where((length > 0).unsqueeze(-1), h, torch.zeros((), dtype=h.dtype))
         return h.reshape(*lead, self.hidden)
 
