@@ -4,7 +4,7 @@
 
 The sidecar (``checkpoints/NAME.json``) records the command that trains the run again, the
 recipe, the commit, the episode/update counts, wall times, the validation history and the
-final evaluation, all read from ``RUN_DIR/metrics.json`` and ``RUN_DIR/config.yaml``.
+final evaluation, all read from ``RUN_DIR/metrics.json``.
 """
 from __future__ import annotations
 

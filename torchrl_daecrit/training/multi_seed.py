@@ -59,13 +59,9 @@ def parse_seeds(text: str | list) -> list[int]:
     return seeds
 
 
-def mean_sd(vals: list):
+def _stat(vals: list) -> dict:
     from ..evaluation.protocol import mean_sd
 
-    return mean_sd(vals)
-
-
-def _stat(vals: list) -> dict:
     mean, sd = mean_sd(vals)
     return {"mean": mean, "sd": sd, "per_seed": vals}
 

@@ -180,14 +180,18 @@ class ValueTrainer:
         torch.set_rng_state(payload["torch_rng"])
 
     # ------------------------------------------------------------------ stages
+    def _copy_to_target(self) -> None:
+        """Target net := online net (after imitation or a warm start)."""
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", UserWarning)  # "already initialized": we re-copy on purpose
+            self.updater.init_()
+
     def _imitation(self) -> None:
         c = self.cfg["imitation"]
         init = self.cfg["init"]["checkpoint"]
         if init is not None:  # fine-tuning: start RL from a trained planner instead of imitation
             load_planner_into(self.value_net, init)
-            with warnings.catch_warnings():
-                warnings.simplefilter("ignore", UserWarning)
-                self.updater.init_()
+            self._copy_to_target()
             self.state.update(phase="il_done", init_checkpoint=str(init))
             self._save()
             return
@@ -216,9 +220,7 @@ class ValueTrainer:
         if data.shape[0]:
             keep = data.select(*OBS_KEYS, *(("next", k) for k in NEXT_KEYS))
             self.rb.extend(keep[-self.cfg["rl"]["capacity"]:])
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore", UserWarning)  # "already initialized": we re-copy after IL on purpose
-            self.updater.init_()
+        self._copy_to_target()
         self.state.update(phase="il_done", il_collect_s=collect_s, il_total_s=time.perf_counter() - t0,
                           il_samples=int(data.shape[0]))
         self._save()
