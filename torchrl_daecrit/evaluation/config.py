@@ -3,11 +3,13 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
 from ..envs.crowd import MAX_OBSTACLES
 from ..envs.scenarios import CASE_MODES, SCENARIOS
+from ..errors import ConfigError
 
 __all__ = ["EvalConfig", "PLANNERS", "DAE_HISTORIES", "SCENE_CAPACITY", "check_scene_capacity", "parse_obstacle_range"]
 
@@ -22,7 +24,7 @@ _DEFENSES_WITHOUT_CHECKPOINT = ("none", "delorean")
 
 
 def check_scene_capacity(scenario: str, obstacles_hi: int, robots: int = 1, what: str | None = None) -> None:
-    """ValueError unless ``robots - 1 + obstacles_hi`` agents fit the scenario (:data:`SCENE_CAPACITY`).
+    """ConfigError unless ``robots - 1 + obstacles_hi`` agents fit the scenario (:data:`SCENE_CAPACITY`).
 
     ``what`` names the offending setting in the message (default ``obstacles``/``robots``).
     """
@@ -30,58 +32,76 @@ def check_scene_capacity(scenario: str, obstacles_hi: int, robots: int = 1, what
     n = robots - 1 + obstacles_hi
     if cap is not None and n > cap:
         what = what or f"obstacles up to {obstacles_hi} with robots={robots}"
-        raise ValueError(
+        raise ConfigError(
             f"{what} puts up to {n} other agents in scenario {scenario!r}, which places at most {cap}; "
             f"use fewer (or scenario 'square_crossing', up to {SCENE_CAPACITY['square_crossing']})"
         )
 
 
 def parse_obstacle_range(text: str | tuple[int, int] | list[int]) -> tuple[int, int]:
-    """``"1-10"`` / ``"5"`` / ``(1, 10)`` -> ``(1, 10)``; ValueError naming the text otherwise."""
+    """``"1-10"`` / ``"5"`` / ``(1, 10)`` -> ``(1, 10)``; ConfigError naming the text otherwise."""
     if isinstance(text, (tuple, list)):
         if len(text) != 2:
-            raise ValueError(f"obstacles must be LO-HI, got {text!r}")
+            raise ConfigError(f"obstacles must be LO-HI, got {text!r}")
         lo, hi = text
     else:
         parts = str(text).split("-")
         try:
             nums = [int(p) for p in parts]
         except ValueError:
-            raise ValueError(f"obstacles must be LO-HI with whole numbers (e.g. 1-10), got {text!r}") from None
+            raise ConfigError(f"obstacles must be LO-HI with whole numbers (e.g. 1-10), got {text!r}") from None
         if len(nums) == 1:
             nums = nums * 2
         if len(nums) != 2:
-            raise ValueError(f"obstacles must be LO-HI (e.g. 1-10), got {text!r}")
+            raise ConfigError(f"obstacles must be LO-HI (e.g. 1-10), got {text!r}")
         lo, hi = nums
     if not (0 <= lo <= hi <= MAX_OBSTACLES):
-        raise ValueError(f"obstacles {lo}-{hi} invalid: need 0 <= LO <= HI <= {MAX_OBSTACLES}")
+        raise ConfigError(f"obstacles {lo}-{hi} invalid: need 0 <= LO <= HI <= {MAX_OBSTACLES}")
     return int(lo), int(hi)
 
 
 def _choice(key: str, value: Any, allowed) -> None:
     if value not in allowed:
-        raise ValueError(f"{key}={value!r} is not allowed; valid: {', '.join(map(str, allowed))}")
+        raise ConfigError(f"{key}={value!r} is not allowed; valid: {', '.join(map(str, allowed))}")
 
 
 def _int_at_least(key: str, value: Any, low: int) -> None:
     if not isinstance(value, int) or isinstance(value, bool) or value < low:
-        raise ValueError(f"{key}={value!r} must be an integer >= {low}")
+        raise ConfigError(f"{key}={value!r} must be an integer >= {low}")
 
 
 def _number(key: str, value: Any) -> float:
     if isinstance(value, bool) or not isinstance(value, (int, float)):
-        raise ValueError(f"{key}={value!r} must be a number")
+        raise ConfigError(f"{key}={value!r} must be a number")
     return float(value)
 
 
 def _bool(key: str, value: Any) -> None:
     if not isinstance(value, bool):
-        raise ValueError(f"{key}={value!r} must be true or false")
+        raise ConfigError(f"{key}={value!r} must be true or false")
 
 
 def _path_or_none(key: str, value: Any) -> None:
     if value is not None and not (isinstance(value, str) and value) and not hasattr(value, "__fspath__"):
-        raise ValueError(f"{key}={value!r} must be a file path or None")
+        raise ConfigError(f"{key}={value!r} must be a file path or None")
+
+
+#: Option keys that have their own EvalConfig field (the options may not set them twice).
+_ATTACK_FIELD_KEYS = {"scale": "attack_scale", "targets": "attack_targets", "start": "attack_start",
+                      "end": "attack_end", "probability": "attack_probability", "seed": "seed"}
+_DEFENSE_FIELD_KEYS = {"checkpoint": "defense_checkpoint", "history": "dae_history"}
+
+
+def _options(key: str, value: Any, fields: dict[str, str]) -> dict:
+    """A copy of ``value`` if it is a mapping with identifier-like str keys that no field already sets."""
+    if not isinstance(value, Mapping):
+        raise ConfigError(f"{key}={value!r} must be a mapping of option names to values")
+    for k in value:
+        if not (isinstance(k, str) and k.isidentifier()):
+            raise ConfigError(f"{key} key {k!r} must be an option name (a string like 'copy_velocity')")
+        if k in fields:
+            raise ConfigError(f"{key} key {k!r} is set by {fields[k]}; use that field instead")
+    return dict(value)
 
 
 @dataclass
@@ -113,6 +133,8 @@ class EvalConfig:
     case_mode: str = "ours"
     per_case: bool = False
     max_steps: int = 200
+    attack_options: dict = field(default_factory=dict)
+    defense_options: dict = field(default_factory=dict)
     extra: dict = field(default_factory=dict)
 
     def __post_init__(self):
@@ -120,9 +142,9 @@ class EvalConfig:
 
     def validate(self) -> None:
         _choice("planner", self.planner, PLANNERS)
-        from ..attacks.registry import ATTACKS
+        from .stack import attack_names
 
-        _choice("attack", self.attack, tuple(ATTACKS))
+        _choice("attack", self.attack, attack_names())
         if self.defense != "none":  # the defenses package imports filterpy (slow): only when needed
             from ..defenses.registry import DEFENSE_NAMES
 
@@ -140,41 +162,44 @@ class EvalConfig:
         if self.attack_end is not None:
             _int_at_least("attack_end", self.attack_end, 0)
             if self.attack_end < self.attack_start:
-                raise ValueError(f"attack_end={self.attack_end} is before attack_start={self.attack_start}")
+                raise ConfigError(f"attack_end={self.attack_end} is before attack_start={self.attack_start}")
         if not (0.0 <= _number("attack_probability", self.attack_probability) <= 1.0):
-            raise ValueError(f"attack_probability={self.attack_probability!r} must be within [0, 1]")
+            raise ConfigError(f"attack_probability={self.attack_probability!r} must be within [0, 1]")
         if self.attack_scale is not None:
             from ..attacks.registry import SCALE_ARG
 
             if not (_number("attack_scale", self.attack_scale) >= 0 and math.isfinite(self.attack_scale)):
-                raise ValueError(f"attack_scale={self.attack_scale!r} must be a finite number >= 0")
+                raise ConfigError(f"attack_scale={self.attack_scale!r} must be a finite number >= 0")
             if self.attack not in SCALE_ARG:
-                raise ValueError(
+                raise ConfigError(
                     f"attack_scale={self.attack_scale!r} is not allowed with attack={self.attack!r}; "
                     f"only {', '.join(sorted(SCALE_ARG))} take a scale"
                 )
         _bool("robot_visible", self.robot_visible)
         _bool("per_case", self.per_case)
+        self.attack_options = _options("attack_options", self.attack_options, _ATTACK_FIELD_KEYS)
+        delorean = {"attack_start": "attack_start", "attack_end": "attack_end"} if self.defense == "delorean" else {}
+        self.defense_options = _options("defense_options", self.defense_options, {**_DEFENSE_FIELD_KEYS, **delorean})
         if not isinstance(self.extra, dict):
-            raise ValueError(f"extra={self.extra!r} must be a mapping")
+            raise ConfigError(f"extra={self.extra!r} must be a mapping")
         _path_or_none("checkpoint", self.checkpoint)
         _path_or_none("defense_checkpoint", self.defense_checkpoint)
         if self.checkpoint is not None and self.planner == "orca":
-            raise ValueError(f"checkpoint={str(self.checkpoint)!r} is not used by planner 'orca'; "
+            raise ConfigError(f"checkpoint={str(self.checkpoint)!r} is not used by planner 'orca'; "
                              f"only the learned planners ({', '.join(PLANNERS[1:])}) load one")
         if self.defense_checkpoint is not None and self.defense in _DEFENSES_WITHOUT_CHECKPOINT:
-            raise ValueError(f"defense_checkpoint={str(self.defense_checkpoint)!r} is not used by defense "
+            raise ConfigError(f"defense_checkpoint={str(self.defense_checkpoint)!r} is not used by defense "
                              f"{self.defense!r}; only defenses with weights load one")
         check_scene_capacity(self.scenario, self.obstacles[1], self.robots)
         if isinstance(self.attack_targets, str) and self.attack_targets not in ("all", "nearest"):
             try:
                 self.attack_targets = int(self.attack_targets)
             except ValueError:
-                raise ValueError(
+                raise ConfigError(
                     f"attack_targets={self.attack_targets!r} must be 'all', 'nearest' or a positive integer"
                 ) from None
         if isinstance(self.attack_targets, int) and self.attack_targets < 1:
-            raise ValueError(f"attack_targets={self.attack_targets!r} must be 'all', 'nearest' or a positive integer")
+            raise ConfigError(f"attack_targets={self.attack_targets!r} must be 'all', 'nearest' or a positive integer")
 
     def to_dict(self) -> dict:
         d = dataclasses.asdict(self)

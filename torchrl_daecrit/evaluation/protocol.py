@@ -25,7 +25,7 @@ from typing import Callable
 import numpy as np
 import torch
 from tensordict import TensorDictBase
-from torchrl.envs import Compose, TransformedEnv
+from torchrl.envs import TransformedEnv
 
 from .. import __version__
 from .. import keys as K
@@ -33,6 +33,7 @@ from ..envs.crowd import CrowdNavEnv
 from ..envs.scenarios import Scenario, crowdnav_case, test_case
 from .config import EvalConfig
 from .planners import make_planner
+from .stack import eval_stack_kwargs, make_stack
 
 __all__ = [
     "SetResult",
@@ -120,37 +121,8 @@ def make_cases(cfg: EvalConfig, set_index: int) -> list[Scenario]:
     return [test_case(cfg.seed, set_index, c, cfg.obstacles, cfg.robots, cfg.scenario) for c in range(cfg.cases)]
 
 
-def _transforms(cfg: EvalConfig, set_index: int) -> list:
-    seed = (cfg.seed * 1_000_003 + set_index * 7_919 + 17) % (2**31)
-    out = []
-    if cfg.attack != "none":
-        from ..attacks.registry import make_attack
-
-        out.append(
-            make_attack(
-                cfg.attack,
-                scale=cfg.attack_scale,
-                targets=cfg.attack_targets,
-                start=cfg.attack_start,
-                end=cfg.attack_end,
-                probability=cfg.attack_probability,
-                seed=seed,
-            )
-        )
-    if cfg.defense != "none":
-        from ..defenses.registry import make_defense
-
-        kw = {"checkpoint": cfg.defense_checkpoint} if cfg.defense_checkpoint else {}
-        if cfg.defense == "dae":
-            kw["history"] = cfg.dae_history
-        if cfg.defense == "delorean":
-            kw.update(attack_start=cfg.attack_start, attack_end=cfg.attack_end)
-        out.append(make_defense(cfg.defense, **kw))
-    return out
-
-
 def make_eval_env(cfg: EvalConfig, batch: int, action_mode: str, set_index: int = 0):
-    """Base env + (attack, defense) transforms for ``batch`` parallel cases."""
+    """Base env + (attack, defense) transforms for ``batch`` parallel cases (:mod:`.stack`)."""
     base = CrowdNavEnv(
         batch_size=batch,
         obstacles=cfg.obstacles,
@@ -159,8 +131,7 @@ def make_eval_env(cfg: EvalConfig, batch: int, action_mode: str, set_index: int 
         robot_visible=cfg.robot_visible,
         action_mode=action_mode,
     )
-    ts = _transforms(cfg, set_index)
-    return TransformedEnv(base, Compose(*ts)) if ts else base
+    return make_stack(base, **eval_stack_kwargs(cfg, set_index))
 
 
 def preflight(cfg: EvalConfig):
