@@ -12,9 +12,11 @@ from tensordict import TensorDict
 from torchrl.envs.utils import check_env_specs
 
 from torchrl_daecrit import keys as K
+from torchrl_daecrit.errors import ConfigError
 from torchrl_daecrit.envs import CrowdNavEnv, OrcaPolicy, Scenario, crowdnav_case, test_case, training_case
 
-SHARED = Path(__file__).resolve().parents[1].parent / "shared" / "data" / "crowdnav_orca_5_obstacles.json"
+#: CrowdNav's own outcomes of its 500 test cases (tests/data/README.md says how they were recorded).
+CROWDNAV_REFERENCE = Path(__file__).resolve().parent / "data" / "crowdnav_orca_5_obstacles.json"
 
 
 def run_orca(env: CrowdNavEnv, policy: OrcaPolicy | None = None) -> TensorDict:
@@ -47,16 +49,20 @@ def test_check_env_specs(B, num_robots, mode):
 
 
 def test_crowdnav_equivalence_all_500_cases():
-    """ORCA robot, invisible robot, 5 obstacles: outcome by outcome against CrowdNav's own run."""
-    if not SHARED.exists():
-        pytest.skip(f"reference data {SHARED} not present")
-    ref = json.loads(SHARED.read_text())
+    """ORCA robot, invisible robot, 5 obstacles: outcome by outcome against CrowdNav's own run.
+
+    The rules this depends on are listed in docs/crowdnav-equivalence.md. The reference file is
+    part of the repository: a missing file is a failure, not a skip.
+    """
+    assert CROWDNAV_REFERENCE.is_file(), f"reference outcomes {CROWDNAV_REFERENCE} are missing"
+    ref = json.loads(CROWDNAV_REFERENCE.read_text())
+    assert len(ref["outcomes"]) == ref["cases"] == 500
     n = ref["cases"]
     env = CrowdNavEnv(batch_size=n, obstacles=5, action_mode="velocity", case_mode="crowdnav")
     env.queue_cases([crowdnav_case(i, 5) for i in range(n)])
     got = outcomes(run_orca(env))
     matches = sum(a == b for a, b in zip(got, ref["outcomes"]))
-    assert matches >= 0.99 * n, f"only {matches}/{n} outcomes match CrowdNav"
+    assert matches == n, f"only {matches}/{n} outcomes match CrowdNav"
 
 
 def test_crowdnav_case_mode_draws_cases_in_order():
@@ -260,6 +266,34 @@ def test_bad_constructor_args_name_the_value(kwargs, needle):
     with pytest.raises(ValueError) as err:
         CrowdNavEnv(**kwargs)
     assert needle in str(err.value)
+
+
+@pytest.mark.parametrize("batch_size", [3, [3], (3,), torch.Size([3]), np.int64(3)])
+@pytest.mark.parametrize("num_robots", [1, 2])
+def test_batch_size_accepts_torchrl_forms(batch_size, num_robots):
+    env = CrowdNavEnv(batch_size=batch_size, num_robots=num_robots, obstacles=2, seed=0)
+    assert env.batch_size == torch.Size([3])
+    td = env.reset()
+    # the robot dim of the multi-robot env sits after the batch dim, it is not part of batch_size
+    n = num_robots - 1 + 2
+    assert td[K.OBS_POS].shape == ((3, n, 2) if num_robots == 1 else (3, num_robots, n, 2))
+
+
+@pytest.mark.parametrize("bad", [0, [0], [], [4, 2], torch.Size([4, 2]), 2.0, [2.0], True, "4"])
+def test_bad_batch_size_is_a_config_error_naming_it(bad):
+    with pytest.raises(ConfigError, match="batch_size") as err:
+        CrowdNavEnv(batch_size=bad)
+    assert repr(bad) in str(err.value)
+    if isinstance(bad, (list, torch.Size)) and len(bad) == 2:
+        assert "num_robots" in str(err.value)
+
+
+def test_gym_adapter_accepts_batch_size_one_list():
+    from torchrl_daecrit.envs.gym_adapter import CrowdNavGymEnv
+
+    assert CrowdNavGymEnv(batch_size=[1], obstacles=1)._env.batch_size == torch.Size([1])
+    with pytest.raises(ConfigError, match="single-env"):
+        CrowdNavGymEnv(batch_size=[2], obstacles=1)
 
 
 @pytest.mark.parametrize("bad", [81, -1])

@@ -1,6 +1,6 @@
 """``CrowdNavEnv``: a batched CrowdNav-style crowd-navigation env as a TorchRL ``EnvBase``.
 
-Semantics follow CrowdNav (notes/crowdnav-anchor.md, notes/crowdnav-equivalence.md):
+Semantics follow CrowdNav (Sec. VII-A; the rules are listed in docs/crowdnav-equivalence.md):
 
 * dt = 0.25 s; timeout when ``time >= time_limit - 1`` (25 s limit -> at most 97
   steps), checked before collision and goal;
@@ -28,7 +28,7 @@ from __future__ import annotations
 
 import collections
 import math
-from typing import Iterable
+from typing import Iterable, Sequence
 
 import numpy as np
 import torch
@@ -37,6 +37,7 @@ from torchrl.data import Binary, Bounded, Categorical, Composite, Unbounded
 from torchrl.envs import EnvBase
 
 from .. import keys as K
+from ..errors import ConfigError
 from ..geometry import min_distance_over_step
 from ..planning.actions import holonomic_action_set
 from ..reward import REWARD_FORMS, RewardConfig, step_reward
@@ -58,17 +59,35 @@ def _as_range(obstacles) -> tuple[int, int]:
         lo, hi = obstacles
         lo_i, hi_i = int(lo), int(hi)
     except (TypeError, ValueError):
-        raise ValueError(f"obstacles must be an int or a (lo, hi) pair, got {obstacles!r}") from None
+        raise ConfigError(f"obstacles must be an int or a (lo, hi) pair, got {obstacles!r}") from None
     if lo_i != lo or hi_i != hi:
-        raise ValueError(f"obstacles must be whole numbers, got {obstacles!r}")
+        raise ConfigError(f"obstacles must be whole numbers, got {obstacles!r}")
     return lo_i, hi_i
+
+
+def _as_batch(batch_size) -> int:
+    """The number of parallel episodes B from ``B``, ``[B]``, ``(B,)`` or ``torch.Size([B])``."""
+    b = batch_size
+    if isinstance(b, (list, tuple, torch.Size)):
+        if len(b) != 1:
+            extra = " (the robots are not a batch dim: pass num_robots=K)" if len(b) == 2 else ""
+            raise ConfigError(f"batch_size must be B or [B] (one dim), got {batch_size!r}{extra}")
+        b = b[0]
+    if isinstance(b, torch.Tensor) and b.dim() == 0 and not b.is_floating_point():
+        b = int(b)
+    if not isinstance(b, (int, np.integer)) or isinstance(b, (bool, np.bool_)) or b < 1:
+        raise ConfigError(f"batch_size must be a positive int B or [B], got {batch_size!r}")
+    return int(b)
 
 
 class CrowdNavEnv(EnvBase):
     """Batched crowd navigation among ORCA obstacles (circle or square crossing).
 
     Args:
-        batch_size: number of parallel episodes B.
+        batch_size: number of parallel episodes B: an int ``B``, or TorchRL's ``[B]``,
+            ``(B,)`` or ``torch.Size([B])``. The env's ``batch_size`` is always ``[B]``;
+            with ``num_robots = K > 1`` the robot dim is not a batch dim (pass
+            ``num_robots``, not ``batch_size=[B, K]``).
         obstacles: obstacle count per episode, an int or an inclusive ``(lo, hi)``
             range drawn uniformly per episode (default 1..10).
         n_max: padded obstacle slots (default ``hi``); at most ``MAX_OBSTACLES``.
@@ -95,7 +114,7 @@ class CrowdNavEnv(EnvBase):
 
     def __init__(
         self,
-        batch_size: int = 1,
+        batch_size: int | Sequence[int] | torch.Size = 1,
         obstacles: int | tuple[int, int] = (1, 10),
         n_max: int | None = None,
         scenario: str = "circle_crossing",
@@ -112,24 +131,23 @@ class CrowdNavEnv(EnvBase):
     ):
         lo, hi = _as_range(obstacles)
         if lo < 0 or hi < lo:
-            raise ValueError(f"obstacle range ({lo}, {hi}) is invalid: need 0 <= lo <= hi")
+            raise ConfigError(f"obstacle range ({lo}, {hi}) is invalid: need 0 <= lo <= hi")
         n_max = hi if n_max is None else int(n_max)
         if n_max < hi or n_max > MAX_OBSTACLES:
-            raise ValueError(f"n_max={n_max} must be within [{hi}, {MAX_OBSTACLES}] for obstacles ({lo}, {hi})")
-        if not isinstance(batch_size, int) or isinstance(batch_size, bool) or batch_size < 1:
-            raise ValueError(f"batch_size must be a positive int, got {batch_size!r}")
+            raise ConfigError(f"n_max={n_max} must be within [{hi}, {MAX_OBSTACLES}] for obstacles ({lo}, {hi})")
+        batch_size = _as_batch(batch_size)
         if not isinstance(num_robots, int) or isinstance(num_robots, bool) or num_robots < 1:
-            raise ValueError(f"num_robots must be a positive int, got {num_robots!r}")
+            raise ConfigError(f"num_robots must be a positive int, got {num_robots!r}")
         if scenario not in SCENARIOS:
-            raise ValueError(f"unknown scenario {scenario!r}; valid: {', '.join(SCENARIOS)}")
+            raise ConfigError(f"unknown scenario {scenario!r}; valid: {', '.join(SCENARIOS)}")
         if action_mode not in ACTION_MODES:
-            raise ValueError(f"unknown action_mode {action_mode!r}; valid: {', '.join(ACTION_MODES)}")
+            raise ConfigError(f"unknown action_mode {action_mode!r}; valid: {', '.join(ACTION_MODES)}")
         if reward_form not in REWARD_FORMS:
-            raise ValueError(f"unknown reward_form {reward_form!r}; valid: {', '.join(REWARD_FORMS)}")
+            raise ConfigError(f"unknown reward_form {reward_form!r}; valid: {', '.join(REWARD_FORMS)}")
         if case_mode not in CASE_MODES:
-            raise ValueError(f"unknown case_mode {case_mode!r}; valid: {', '.join(CASE_MODES)}")
+            raise ConfigError(f"unknown case_mode {case_mode!r}; valid: {', '.join(CASE_MODES)}")
         if not (dt > 0 and math.isfinite(dt)) or not (time_limit > 0 and math.isfinite(time_limit)):
-            raise ValueError(f"dt={dt!r} and time_limit={time_limit!r} must be positive and finite")
+            raise ConfigError(f"dt={dt!r} and time_limit={time_limit!r} must be positive and finite")
         super().__init__(batch_size=torch.Size([batch_size]), device=device)
         self.B, self.K, self.M = batch_size, num_robots, n_max
         self.N = num_robots - 1 + n_max

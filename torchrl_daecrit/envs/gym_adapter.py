@@ -20,7 +20,8 @@ import torch
 from gymnasium import spaces
 
 from .. import keys as K
-from .crowd import CrowdNavEnv
+from ..errors import ConfigError
+from .crowd import CrowdNavEnv, _as_batch
 
 __all__ = ["CrowdNavGymEnv"]
 
@@ -33,9 +34,9 @@ class CrowdNavGymEnv(gymnasium.Env):
     def __init__(self, observation: str = "dict", **env_kwargs):
         if observation not in OBSERVATION_FORMS:
             raise ValueError(f"unknown observation form {observation!r}; valid: {', '.join(OBSERVATION_FORMS)}")
-        if env_kwargs.get("num_robots", 1) != 1 or env_kwargs.get("batch_size", 1) != 1:
-            raise ValueError("the gymnasium adapter is single-env, single-robot (batch_size=1, num_robots=1)")
-        env_kwargs.pop("batch_size", None)
+        batch = _as_batch(env_kwargs.pop("batch_size", 1))
+        if env_kwargs.get("num_robots", 1) != 1 or batch != 1:
+            raise ConfigError("the gymnasium adapter is single-env, single-robot (batch_size=1, num_robots=1)")
         env_kwargs.setdefault("action_mode", "discrete")
         if env_kwargs["action_mode"] != "discrete":
             raise ValueError(f"the gymnasium adapter uses Discrete actions, got action_mode={env_kwargs['action_mode']!r}")
