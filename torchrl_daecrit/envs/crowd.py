@@ -39,7 +39,7 @@ from torchrl.envs import EnvBase
 from .. import keys as K
 from ..errors import ConfigError
 from ..geometry import min_distance_over_step
-from ..planning.actions import holonomic_action_set
+from ..actions import holonomic_action_set
 from ..reward import REWARD_FORMS, RewardConfig, step_reward
 from .orca import ObstacleOrca, preferred_velocity
 from .scenarios import CASE_MODES, SCENARIOS, Scenario, crowdnav_case, training_case

@@ -1,7 +1,8 @@
-"""Action set, one-step-lookahead policy and epsilon-greedy exploration (DESIGN.md Sec. 4)."""
+"""Action set (re-exported from :mod:`torchrl_daecrit.actions`), one-step-lookahead policy and
+epsilon-greedy exploration (Sec. VI-A, Eqs. 10-11; Sec. VII-A; docs/planner.md)."""
 from __future__ import annotations
 
-from .actions import holonomic_action_set, num_actions
+from ..actions import holonomic_action_set, num_actions
 from .exploration import EpsilonGreedy, linear_epsilon, with_exploration
 from .lookahead import LookaheadPolicy
 

@@ -42,7 +42,7 @@ from torch import nn
 from .. import keys as K
 from ..geometry import min_distance_over_step, rotate_joint_state
 from ..reward import RewardConfig, step_reward
-from .actions import holonomic_action_set
+from ..actions import holonomic_action_set
 
 __all__ = ["LookaheadPolicy", "MAX_REL_POS", "MAX_SPEED", "MAX_RADIUS"]
 
