@@ -20,14 +20,12 @@ from pathlib import Path
 
 import torch
 
+from torchrl_daecrit.resources import recipe_path
 from torchrl_daecrit.training.config import load_recipe
 from torchrl_daecrit.training.value_rl import ValueTrainer
 
-ROOT = Path(__file__).resolve().parents[1]
-
-
 def measure(batches: int, episodes: int, batch: int) -> dict:
-    cfg = load_recipe(ROOT / "recipes" / "crit_lstm_fast.yaml", [
+    cfg = load_recipe(recipe_path("crit_lstm_fast"), [
         "imitation.episodes=64", "imitation.epochs=1", f"rl.episodes={episodes}", f"rl.batches_per_episode={batches}",
         f"env.batch={batch}", "validation.every=0", "final_eval.cases=0", f"checkpoint.every={10 * episodes}",
     ])

@@ -1,7 +1,7 @@
 """Defense names for CLI flags and recipes: ``make_defense(name, **kw)``.
 
 ``--defense none|dae|kalman|ssr|pid_piper|delorean|deployable``. Learned defenses load the
-shipped checkpoints in ``checkpoints/`` unless ``checkpoint=`` names another
+shipped checkpoints in ``checkpoints/`` (found by :mod:`torchrl_daecrit.resources`) unless ``checkpoint=`` names another
 file; ``checkpoint=None`` means no checkpoint (Kalman/SSR/deployable then use the
 kinematic model A = I, B = dt I; the DAE and PID-Piper need one).
 """
@@ -17,11 +17,10 @@ from torchrl_daecrit.defenses.deployable import GatedDeadReckoning
 from torchrl_daecrit.defenses.kalman import KalmanDefense
 from torchrl_daecrit.defenses.pid_piper import PIDPiperDefense
 from torchrl_daecrit.defenses.ssr import SSRDefense
+from torchrl_daecrit.resources import shipped_file
 
 __all__ = ["DEFENSE_NAMES", "SHIPPED_CHECKPOINTS", "make_defense", "shipped_checkpoint"]
 
-#: Folder of the shipped checkpoints (repository root / checkpoints).
-CHECKPOINT_DIR = Path(__file__).resolve().parents[2] / "checkpoints"
 #: name -> the shipped checkpoint file it loads by default.
 SHIPPED_CHECKPOINTS = {"dae": "dae.pt", "kalman": "ssr.pt", "ssr": "ssr.pt", "pid_piper": "pid_piper.pt",
                        "deployable": "deployable.pt"}
@@ -33,7 +32,7 @@ def shipped_checkpoint(name: str) -> Path:
     """Path of the shipped checkpoint used by defense ``name``."""
     if name not in SHIPPED_CHECKPOINTS:
         raise ValueError(f"defense {name!r} has no checkpoint; those with one: {sorted(SHIPPED_CHECKPOINTS)}")
-    return CHECKPOINT_DIR / SHIPPED_CHECKPOINTS[name]
+    return shipped_file(SHIPPED_CHECKPOINTS[name])
 
 
 def make_defense(name: str, checkpoint: str | Path | None = _DEFAULT, **kwargs: Any) -> PositionDefense:

@@ -4,24 +4,25 @@
 CrowdNav's test.py). Learned planners (``crit_lstm``, ``lstm_rl``, ``sarl``,
 ``cadrl``) load a planner checkpoint (``training.checkpoints``): ``--checkpoint``
 if given, else the shipped ``checkpoints/<planner>.pt`` (``dae_<planner>.pt`` with
-``--defense dae``), and act with the one-step lookahead.
+``--defense dae``; found by :mod:`torchrl_daecrit.resources`, in a checkout or an
+installed wheel alike), and act with the one-step lookahead.
 """
 from __future__ import annotations
 
 from pathlib import Path
 
 from ..envs.orca import OrcaPolicy
+from ..errors import ConfigError
+from ..resources import shipped_file, weights_entry
 from .config import EvalConfig
 
-__all__ = ["make_planner", "planner_checkpoint", "shipped_planner", "CHECKPOINT_DIR"]
-
-CHECKPOINT_DIR = Path(__file__).resolve().parents[2] / "checkpoints"
+__all__ = ["make_planner", "planner_checkpoint", "defense_checkpoint", "shipped_planner", "weights_record"]
 
 
 def shipped_planner(planner: str, defense: str = "none") -> Path:
     """Path of the shipped weights for ``planner`` (the DAE-trained ones with ``defense="dae"``)."""
     stem = f"dae_{planner}" if defense == "dae" else planner
-    return CHECKPOINT_DIR / f"{stem}.pt"
+    return shipped_file(f"{stem}.pt")
 
 
 def planner_checkpoint(cfg: EvalConfig) -> Path | None:
@@ -29,6 +30,27 @@ def planner_checkpoint(cfg: EvalConfig) -> Path | None:
     if cfg.planner == "orca":
         return None
     return Path(cfg.checkpoint) if cfg.checkpoint else shipped_planner(cfg.planner, cfg.defense)
+
+
+def defense_checkpoint(cfg: EvalConfig) -> Path | None:
+    """The weight file of ``cfg``'s defense (``None`` when it loads none); not checked for existence."""
+    if cfg.defense == "none":
+        return None
+    if cfg.defense_checkpoint:
+        return Path(cfg.defense_checkpoint)
+    from ..defenses.registry import SHIPPED_CHECKPOINTS, shipped_checkpoint
+
+    return shipped_checkpoint(cfg.defense) if cfg.defense in SHIPPED_CHECKPOINTS else None
+
+
+def weights_record(cfg: EvalConfig) -> dict:
+    """Which weights ``cfg`` runs on: ``{"planner": {"path", "sha256"} | None, "defense": ... | None}``.
+
+    The paths are resolved (absolute), so a result file names the exact files used,
+    shipped or not; ``None`` for a planner or defense without weights (ORCA, no
+    defense, Delorean).
+    """
+    return {"planner": weights_entry(planner_checkpoint(cfg)), "defense": weights_entry(defense_checkpoint(cfg))}
 
 
 def make_planner(cfg: EvalConfig):
@@ -44,5 +66,5 @@ def make_planner(cfg: EvalConfig):
         raise FileNotFoundError(f"planner checkpoint not found: {str(path)!r}{hint}")
     value_net, payload = load_planner(path)
     if payload["config"]["net"] != cfg.planner:
-        raise ValueError(f"checkpoint {str(path)!r} holds a {payload['config']['net']!r} net, not --planner {cfg.planner!r}")
+        raise ConfigError(f"checkpoint {str(path)!r} holds a {payload['config']['net']!r} net, not --planner {cfg.planner!r}")
     return LookaheadPolicy(value_net), "discrete"
