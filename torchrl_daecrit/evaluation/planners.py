@@ -2,7 +2,7 @@
 
 ``orca`` is CrowdNav's ORCA robot (velocity actions, safety space 0 as in
 CrowdNav's test.py). Learned planners (``crit_lstm``, ``lstm_rl``, ``sarl``,
-``cadrl``) load a planner checkpoint (``training.checkpoints``): ``--checkpoint``
+``cadrl``) load a planner checkpoint (``models.checkpoints``): ``--checkpoint``
 if given, else the shipped ``checkpoints/<planner>.pt`` (``dae_<planner>.pt`` with
 ``--defense dae``; found by :mod:`torchrl_daecrit.resources`, in a checkout or an
 installed wheel alike), and act with the one-step lookahead.
@@ -58,7 +58,7 @@ def make_planner(cfg: EvalConfig):
     if cfg.planner == "orca":
         return OrcaPolicy(safety_space=0.0), "velocity"
     from ..planning.lookahead import LookaheadPolicy
-    from ..training.checkpoints import load_planner
+    from ..models.checkpoints import load_planner
 
     path = planner_checkpoint(cfg)
     if not path.is_file():
