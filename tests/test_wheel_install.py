@@ -58,6 +58,18 @@ def test_recipe_name_falls_back_to_the_shipped_recipe(tmp_path, monkeypatch):
         assert repr(bad) in str(err.value)
 
 
+def test_train_finds_a_shipped_recipe_from_another_folder(tmp_path, monkeypatch, capsys):
+    from torchrl_daecrit.cli import main
+
+    monkeypatch.chdir(tmp_path)
+    # the recipe is found (the error is the override's, not a missing file) ...
+    assert main(["train", "recipes/tiny.yaml", "bogus_key=1", "--quiet"]) == 2
+    assert "'bogus_key" in capsys.readouterr().err
+    # ... while an unknown name is reported as such
+    assert main(["train", "recipes/no_such.yaml", "--quiet"]) == 2
+    assert "'recipes/no_such.yaml' is neither a file nor a shipped recipe" in capsys.readouterr().err
+
+
 # --------------------------------------------------------------------------- weights in the results
 def _entry(path: Path) -> dict:
     return {"path": str(path.resolve()), "sha256": file_sha256(path)}
