@@ -1,8 +1,12 @@
 # Quick start: `make demo` (set up + main job) and `make test` (set up + test suite).
+# EXTRAS picks the optional dependencies: `test` by default; CI (.ci/run) sets
+# EXTRAS=test,distributed so the Ray executor's tests run there (without ray they skip).
 PY ?= python3
 VENV ?= .venv
 BIN := $(VENV)/bin
-STAMP := $(VENV)/.installed
+EXTRAS ?= test
+comma := ,
+STAMP := $(VENV)/.installed-$(subst $(comma),-,$(EXTRAS))
 
 .PHONY: setup demo test bench clean
 
@@ -11,8 +15,7 @@ $(STAMP): pyproject.toml Makefile
 	$(BIN)/pip install -q --upgrade pip
 	# Pinned CPU torch first: a bare `torch` requirement would pull a multi-GB CUDA build.
 	$(BIN)/pip install -q torch==2.13.0
-	# `distributed` (ray) so CI runs the Ray executor's tests too (tests/test_distributed.py).
-	$(BIN)/pip install -q -e ".[test,distributed]"
+	$(BIN)/pip install -q -e ".[$(EXTRAS)]"
 	touch $(STAMP)
 
 setup: $(STAMP)
