@@ -1,55 +1,123 @@
 """The ``daecrit`` command: evaluate, render, demo, train, reproduce, sweep.
 
-User errors (bad flags or values, missing files, ``--executor ray`` without the
-``distributed`` extra) print one line naming the bad value and exit with code 2,
-never a traceback. Cells or seeds that still fail after their retries are listed
-(and written to ``OUT/failed_cells.json`` / ``OUT/seeds.json``); exit code 1.
+Exit codes: 0 success; 2 a user error (bad flags or values, missing files,
+``--executor ray`` without the ``distributed`` extra: a
+:class:`~torchrl_daecrit.errors.ConfigError`, ``FileNotFoundError`` or
+:class:`~torchrl_daecrit.ray_runtime.MissingExtra`), printed as one line naming
+the bad value (``--debug`` adds the traceback); 1 cells or seeds that still fail
+after their retries (listed, and written to ``OUT/failed_cells.json`` /
+``OUT/seeds.json``), or any other exception: a bug, printed with its traceback.
+
+Building the parser and ``--help`` / ``--version`` import no torch: the names the
+flags offer are listed here (``tests/test_cli.py`` checks them against the
+registries) and every subcommand imports its machinery when it runs.
 """
 from __future__ import annotations
 
 import argparse
 import os
 import sys
+import traceback
 import warnings
 from pathlib import Path
 
-from .ray_runtime import MissingExtra
+from .errors import ConfigError
 
 __all__ = ["main", "build_parser"]
 
+# The names the flags offer (``choices=``), as in the registries they are checked against
+# (tests/test_cli.py): listed here because importing those registries imports torch.
+#: evaluation.config.PLANNERS
+PLANNERS = ("orca", "crit_lstm", "lstm_rl", "sarl", "cadrl")
+#: defenses.registry.DEFENSE_NAMES
+DEFENSES = ("none", "dae", "kalman", "ssr", "pid_piper", "delorean", "deployable")
+#: attacks.registry.ATTACKS (the Sec. VII attacks and the held-out ones of attacks.extra)
+ATTACKS = ("none", "biased", "percentage", "zero", "delay", "rotation", "physical_removal",
+           "slow_drift", "freeze", "ghost_offset", "repel")
+#: evaluation.config.DAE_HISTORIES
+DAE_HISTORIES = ("oracle", "recursive", "received")
+#: envs.scenarios.SCENARIOS
+SCENARIOS = ("circle_crossing", "square_crossing")
+#: envs.scenarios.CASE_MODES
+CASE_MODES = ("ours", "crowdnav")
+#: evaluation.reproduce.EXPERIMENTS, plus "all"
+EXPERIMENTS = ("table1", "table2", "table3", "table4", "fig6", "fig7", "all")
+#: evaluation.executors.EXECUTORS
+EXECUTORS = ("local", "processes", "ray")
 
-class UserError(ValueError):
-    """A bad user input; reported without a traceback (exit code 2)."""
+# Upper bounds of the integer flags (lower bounds are checked where the value is used, with
+# messages naming the field): beyond them a value is a typo, and huge ones overflowed in torch.
+MAX_STEP = 10**6  # --attack-start/--attack-end (an episode has at most a few hundred steps)
+MAX_SETS = 10**4
+MAX_CASES = 10**6
+MAX_SEED = 2**31 - 1  # as the recipes' seeds
+MAX_ROBOTS = 1000
+MAX_WORKERS = 1024
+MAX_RETRIES = 100
+
+
+def _int_flag(hi: int, lo: int | None = None):
+    """An argparse ``type``: an int ``<= hi`` (and ``>= lo`` when given), else a one-line error."""
+
+    def parse(text: str) -> int:
+        try:
+            value = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"invalid int value: {text!r}") from None
+        if value > hi or (lo is not None and value < lo):
+            bounds = f"at most {hi}" if lo is None else f"within [{lo}, {hi}]"
+            raise argparse.ArgumentTypeError(f"{text} is out of range: must be {bounds}")
+        return value
+
+    parse.__name__ = "int"
+    return parse
+
+
+class _Formatter(argparse.ArgumentDefaultsHelpFormatter):
+    """Shows ``(default: X)``, except where the help text states it (``None`` defaults, switches)."""
+
+    def _get_help_string(self, action):
+        if action.default is None or action.default is False:
+            return action.help
+        return super()._get_help_string(action)
 
 
 class _Parser(argparse.ArgumentParser):
-    def error(self, message):  # argparse's own errors: exit 2 with the message
-        raise UserError(message)
+    def __init__(self, *args, **kwargs):
+        kwargs.setdefault("formatter_class", _Formatter)
+        super().__init__(*args, **kwargs)
+
+    def error(self, message):  # argparse's own errors: one line, exit 2
+        raise ConfigError(message)
 
 
 def _add_eval_flags(p: argparse.ArgumentParser) -> None:
-    from .evaluation.config import DAE_HISTORIES, PLANNERS
-    from .envs.scenarios import CASE_MODES, SCENARIOS
-
-    p.add_argument("--planner", default="orca", help=f"one of {', '.join(PLANNERS)}")
-    p.add_argument("--checkpoint", default=None, help="planner checkpoint (default: shipped weights)")
-    p.add_argument("--defense", default="none", help="none, dae, kalman, ssr, pid_piper, delorean, ...")
-    p.add_argument("--defense-checkpoint", default=None)
-    p.add_argument("--dae-history", default="oracle", help=f"one of {', '.join(DAE_HISTORIES)}")
-    p.add_argument("--attack", default="none", help="none, biased, percentage, zero, delay, rotation, physical_removal")
-    p.add_argument("--attack-scale", type=float, default=None)
-    p.add_argument("--attack-targets", default="all", help="'all' or K obstacles per episode")
-    p.add_argument("--attack-start", type=int, default=1)
-    p.add_argument("--attack-end", type=int, default=None)
-    p.add_argument("--attack-probability", type=float, default=1.0)
-    p.add_argument("--obstacles", default="1-10", help="LO-HI obstacle count per case")
-    p.add_argument("--scenario", default="circle_crossing", help=f"one of {', '.join(SCENARIOS)}")
-    p.add_argument("--robots", type=int, default=1, help="learned robots per scene (Algorithm 2)")
-    p.add_argument("--sets", type=int, default=1)
-    p.add_argument("--cases", type=int, default=200)
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--robot-visible", action="store_true", help="ORCA obstacles see the robot")
-    p.add_argument("--case-mode", default="ours", help=f"one of {', '.join(CASE_MODES)}")
+    p.add_argument("--planner", default="orca", choices=PLANNERS, help="the robot's planner (Sec. VII)")
+    p.add_argument("--checkpoint", default=None,
+                   help="planner checkpoint of a learned planner (default: the shipped checkpoints/<planner>.pt, "
+                        "dae_<planner>.pt with --defense dae)")
+    p.add_argument("--defense", default="none", choices=DEFENSES, help="the defense between attack and planner")
+    p.add_argument("--defense-checkpoint", default=None,
+                   help="weights of dae, kalman, ssr, pid_piper, deployable (default: the shipped one in checkpoints/)")
+    p.add_argument("--dae-history", default="oracle", choices=DAE_HISTORIES,
+                   help="the DAE's history: oracle (the paper), recursive or received")
+    p.add_argument("--attack", default="none", choices=ATTACKS, help="the position deception attack (Sec. VII-B)")
+    p.add_argument("--attack-scale", type=float, default=None,
+                   help="biased: noise scale, percentage: factor, delay: steps (default: the attack's own)")
+    p.add_argument("--attack-targets", default="all", help="attacked obstacles: all, nearest or K per episode")
+    p.add_argument("--attack-start", type=_int_flag(MAX_STEP), default=1, help="first attacked step (>= 0)")
+    p.add_argument("--attack-end", type=_int_flag(MAX_STEP), default=None,
+                   help="last attacked step, inclusive (default: until the episode ends)")
+    p.add_argument("--attack-probability", type=float, default=1.0, help="per-episode probability of the attack")
+    p.add_argument("--obstacles", default="1-10", help="LO-HI obstacle count per case (or N)")
+    p.add_argument("--scenario", default="circle_crossing", choices=SCENARIOS, help="the scene layout")
+    p.add_argument("--robots", type=_int_flag(MAX_ROBOTS), default=1, help="learned robots per scene (Algorithm 2)")
+    p.add_argument("--sets", type=_int_flag(MAX_SETS), default=1, help="seeded test sets")
+    p.add_argument("--cases", type=_int_flag(MAX_CASES), default=200, help="cases per set")
+    p.add_argument("--seed", type=_int_flag(MAX_SEED), default=0, help="test-set seed")
+    p.add_argument("--robot-visible", action="store_true", help="ORCA obstacles see the robot (default: they do not)")
+    p.add_argument("--case-mode", default="ours", choices=CASE_MODES,
+                   help="case generator: ours or crowdnav (CrowdNav's seeding: its exact test cases)")
     p.add_argument("--quiet", action="store_true", help="no progress bars")
 
 
@@ -87,19 +155,44 @@ def _write_json(path: str, data: dict) -> None:
 
 
 def _check_out(flag: str, value: str, kind: str) -> None:
-    """Up-front check of an output path (``kind`` "file" or "dir"): UserError naming the flag and value."""
+    """Up-front check of an output path (``kind`` "file" or "dir"): ConfigError naming the flag and value."""
     p = Path(value)
     if kind == "dir" and p.exists() and not p.is_dir():
-        raise UserError(f"{flag} {value!r} is an existing file, not a folder")
+        raise ConfigError(f"{flag} {value!r} is an existing file, not a folder")
     if kind == "file" and p.is_dir():
-        raise UserError(f"{flag} {value!r} is a folder; give a file path")
+        raise ConfigError(f"{flag} {value!r} is a folder; give a file path")
     anc = p if kind == "dir" else p.parent
     while not anc.exists() and anc != anc.parent:
         anc = anc.parent
     if not anc.is_dir():
-        raise UserError(f"{flag} {value!r}: {str(anc)!r} is a file, not a folder")
+        raise ConfigError(f"{flag} {value!r}: {str(anc)!r} is a file, not a folder")
     if not os.access(anc, os.W_OK | os.X_OK):
-        raise UserError(f"{flag} {value!r}: cannot write in {str(anc)!r}")
+        raise ConfigError(f"{flag} {value!r}: cannot write in {str(anc)!r}")
+
+
+def _input_weights(cfg) -> list[Path]:
+    """The weight files an evaluation of ``cfg`` reads: the planner's and the defense's (given or shipped)."""
+    from .evaluation.planners import planner_checkpoint
+
+    files = [planner_checkpoint(cfg)]
+    if cfg.defense_checkpoint is not None:
+        files.append(Path(cfg.defense_checkpoint))
+    elif cfg.defense != "none":
+        from .defenses.registry import SHIPPED_CHECKPOINTS, shipped_checkpoint
+
+        if cfg.defense in SHIPPED_CHECKPOINTS:
+            files.append(shipped_checkpoint(cfg.defense))
+    return [f for f in files if f is not None]
+
+
+def _check_not_an_input(flag: str, value: str, cfg) -> None:
+    """ConfigError when the output ``value`` of ``flag`` is one of the weight files the run reads."""
+    out = Path(value)
+    for weights in _input_weights(cfg):
+        if out.resolve() == weights.resolve() or (
+                out.exists() and weights.exists() and os.path.samefile(out, weights)):
+            raise ConfigError(f"{flag} {value!r} is the weight file {str(weights)!r} this run loads; "
+                              "writing there would destroy it: give another path")
 
 
 def _summary(result: dict) -> str:
@@ -118,6 +211,7 @@ def cmd_evaluate(args) -> int:
     cfg = _eval_config(args)
     if args.json:
         _check_out("--json", args.json, "file")
+        _check_not_an_input("--json", args.json, cfg)
     result = evaluate(cfg, progress=not args.quiet)
     print(_summary(result))
     if args.json:
@@ -131,10 +225,11 @@ def cmd_render(args) -> int:
     from .viz.trajectory import plot_trajectory, record_episode
 
     if args.case < 0:
-        raise UserError(f"--case {args.case} must be an integer >= 0 (a case index of set 0)")
+        raise ConfigError(f"--case {args.case} must be an integer >= 0 (a case index of set 0)")
     _check_out("--out", args.out, "file")
     args.sets, args.cases = 1, args.case + 1
     cfg = _eval_config(args)
+    _check_not_an_input("--out", args.out, cfg)
     policy, mode = make_planner(cfg)
     env = make_eval_env(cfg, 1, mode)
     base = getattr(env, "base_env", env)
@@ -174,11 +269,11 @@ def cmd_demo(args) -> int:
 
 def _check_ray_flags(args, executors: tuple[str, ...]) -> None:
     if args.executor not in executors:
-        raise UserError(f"--executor {args.executor!r} is not allowed; valid: {', '.join(executors)}")
+        raise ConfigError(f"--executor {args.executor!r} is not allowed; valid: {', '.join(executors)}")
     if args.ray_address is not None and args.executor != "ray":
-        raise UserError(f"--ray-address needs --executor ray (got --executor {args.executor})")
+        raise ConfigError(f"--ray-address needs --executor ray (got --executor {args.executor})")
     if args.ray_address is not None and args.workers is not None:
-        raise UserError(f"--workers {args.workers} sizes a local Ray runtime; the cluster at --ray-address "
+        raise ConfigError(f"--workers {args.workers} sizes a local Ray runtime; the cluster at --ray-address "
                         f"{args.ray_address!r} has its own CPUs")
     if args.executor == "ray":
         from .ray_runtime import check_reachable, require_ray
@@ -192,10 +287,10 @@ def _train_seeds(args) -> int:
     from .training.multi_seed import SeedsFailed, parse_seeds, train_seeds
 
     if args.resume:
-        raise UserError("--resume continues one run; with --seeds re-run the same command (finished seeds are "
+        raise ConfigError("--resume continues one run; with --seeds re-run the same command (finished seeds are "
                         "skipped, interrupted ones resume from their checkpoints)")
     if args.recipe is None:
-        raise UserError("--seeds needs a RECIPE")
+        raise ConfigError("--seeds needs a RECIPE")
     _check_ray_flags(args, ("local", "ray"))
     if args.out is not None:
         _check_out("--out", args.out, "dir")
@@ -222,26 +317,27 @@ def _train_seeds(args) -> int:
 
 def cmd_train(args) -> int:
     """Run a recipe: ``daecrit train recipes/crit_lstm_fast.yaml rl.episodes=500 --out runs/x``."""
-    import yaml
+    from .resources import recipe_path
+    from .training.config import load_config, load_recipe
 
-    from .training.config import load_recipe
-
+    if args.recipe is not None and not args.resume:  # a file, else a shipped recipe's name (from any folder)
+        args.recipe = str(recipe_path(args.recipe))
     if args.seeds is not None:
-        if args.recipe and Path(args.recipe).is_file() and (yaml.safe_load(Path(args.recipe).read_text()) or {}).get("stage") == "dae":
-            raise UserError("--seeds supports value-training recipes only (this is a DAE-fit recipe)")
+        if args.recipe and load_config(args.recipe, args.overrides).stage == "dae":
+            raise ConfigError("--seeds supports value-training recipes only (this is a DAE-fit recipe)")
         return _train_seeds(args)
     if args.executor != "local" or args.ray_address is not None:
-        raise UserError("--executor/--ray-address apply to multi-seed training: add --seeds 0,1,2")
+        raise ConfigError("--executor/--ray-address apply to multi-seed training: add --seeds 0,1,2")
     if args.resume and args.recipe is not None:
         if "=" not in args.recipe:  # `train RECIPE --resume DIR`: which config would win is unclear
-            raise UserError(f"give either a RECIPE ({args.recipe!r}) or --resume {args.resume!r}, not both "
+            raise ConfigError(f"give either a RECIPE ({args.recipe!r}) or --resume {args.resume!r}, not both "
                             "(a resumed run reads DIR/config.yaml; add key=value overrides after --resume DIR)")
         args.overrides = [args.recipe, *args.overrides]  # argparse put the first override in RECIPE
         args.recipe = None
     if not args.resume and args.recipe is None:
-        raise UserError("train needs a RECIPE (e.g. recipes/tiny.yaml) or --resume RUN_DIR")
+        raise ConfigError("train needs a RECIPE (e.g. recipes/tiny.yaml) or --resume RUN_DIR")
     if args.resume and args.out is not None:
-        raise UserError(f"--out {args.out!r} does not apply to --resume: the run continues in {args.resume!r}")
+        raise ConfigError(f"--out {args.out!r} does not apply to --resume: the run continues in {args.resume!r}")
     if args.out is not None:
         _check_out("--out", args.out, "dir")
     if args.resume:
@@ -251,19 +347,19 @@ def cmd_train(args) -> int:
             raise FileNotFoundError(f"cannot resume: {str(saved)!r} does not exist")
         cfg = load_recipe(saved, args.overrides)
     else:
-        recipe = Path(args.recipe)
-        if recipe.is_file() and (yaml.safe_load(recipe.read_text()) or {}).get("stage") == "dae":
-            from .training.dae_fit import main as dae_main
+        recipe = load_config(args.recipe, args.overrides)  # the one guarded load: stage and validated config
+        if recipe.stage == "dae":
+            from .training.fit_stage import run_fit
 
             if args.out is not None:  # it would be ignored and the recipe's `out` file (a shipped one) replaced
-                raise UserError(f"--out {args.out!r} does not apply to a defense-fit recipe ({str(recipe)!r}): "
+                raise ConfigError(f"--out {args.out!r} does not apply to a defense-fit recipe ({args.recipe!r}): "
                                 "give the checkpoint file as the override out=PATH.pt")
-            return dae_main(["--recipe", str(recipe), *args.overrides])
-        cfg = load_recipe(recipe, args.overrides)
+            return run_fit(recipe, quiet=args.quiet)
+        cfg = recipe.config
         run_dir = Path(args.out or f"runs/{cfg['name']}")
     from .training.value_rl import ValueTrainer
 
-    meta = ValueTrainer(cfg, run_dir, quiet=args.quiet, resume=bool(args.resume)).run()
+    meta = ValueTrainer(cfg, run_dir, quiet=args.quiet, resume=bool(args.resume), force=args.force).run()
     fe = meta["final_eval"]
     print(f"{cfg['name']}: {meta['episodes']} RL episodes; final eval ({fe['cases']} cases): "
           f"success {fe.get('success')} collision {fe.get('collision')} timeout {fe.get('timeout')}; "
@@ -343,98 +439,142 @@ def cmd_sweep(args) -> int:
     return 0
 
 
-def _add_executor_flags(p: argparse.ArgumentParser, executors: str, workers_help: str, retries: int = 2) -> None:
-    p.add_argument("--executor", default="local", help=executors)
-    p.add_argument("--workers", type=int, default=None, help=workers_help)
+def _add_executor_flags(p: argparse.ArgumentParser, executors: tuple[str, ...], executor_help: str,
+                        workers_help: str, retries: int = 2) -> None:
+    p.add_argument("--executor", default="local", choices=executors, help=executor_help)
+    p.add_argument("--workers", type=_int_flag(MAX_WORKERS, lo=1), default=None, help=workers_help)
     p.add_argument("--ray-address", default=None,
-                   help="--executor ray: a running Ray cluster (HOST:6379 of `ray start --head`, or auto); "
-                        "default: start a local Ray runtime with --workers CPUs")
-    p.add_argument("--max-retries", type=int, default=retries,
-                   help=f"--executor ray: retries of a task whose worker died or that raised (default {retries})")
+                   help="--executor ray: a running Ray cluster (HOST:6379 of `ray start --head`, or auto) "
+                        "(default: start a local Ray runtime with --workers CPUs)")
+    p.add_argument("--max-retries", type=_int_flag(MAX_RETRIES, lo=0), default=retries,
+                   help="--executor ray: retries of a task whose worker died or that raised")
+
+
+def _add_common_flags(p: argparse.ArgumentParser) -> None:
+    """``--debug`` after the subcommand too (``SUPPRESS``: it does not reset a ``--debug`` given before it)."""
+    p.add_argument("--debug", action="store_true", default=argparse.SUPPRESS,
+                   help="show the full traceback of a user error too")
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = _Parser(prog="daecrit", description="DAE-Crit-LSTM: robust crowd navigation under position deception attacks")
+    """The ``daecrit`` parser; building it (and ``--help``) imports no torch."""
+    from . import __version__
+
+    parser = _Parser(prog="daecrit", description="DAE-Crit-LSTM: robust crowd navigation under position deception attacks",
+                     epilog="exit codes: 0 done; 2 a user error (one line naming the bad value); 1 failed cells or "
+                            "seeds, or an internal error (printed with its traceback)")
+    parser.add_argument("--version", action="version", version=f"daecrit {__version__}",
+                        help="print the package version and exit")
+    parser.add_argument("--debug", action="store_true",
+                        help="show the full traceback of a user error too (any other error always has one)")
     sub = parser.add_subparsers(dest="command", parser_class=_Parser)
 
     p = sub.add_parser("evaluate", help="run seeded test sets and write metrics JSON")
     _add_eval_flags(p)
     p.add_argument("--per-case", action="store_true", help="add each case's outcome to the JSON")
-    p.add_argument("--json", default=None, help="write the result JSON here")
+    p.add_argument("--json", default=None,
+                   help="write the result JSON here (not one of the weight files it loads) (default: print only)")
     p.set_defaults(func=cmd_evaluate)
 
     p = sub.add_parser("render", help="PNG of one seeded episode")
     _add_eval_flags(p)
-    p.add_argument("--case", type=int, default=0, help="case index in set 0")
-    p.add_argument("--out", required=True, help="PNG path")
+    p.add_argument("--case", type=_int_flag(MAX_CASES), default=0, help="case index in set 0")
+    p.add_argument("--out", required=True, help="PNG path (not one of the weight files it loads)")
     p.set_defaults(func=cmd_render)
 
     p = sub.add_parser("train", help="run a training recipe (YAML) with key=value overrides")
     p.add_argument("recipe", nargs="?", default=None, help="recipes/NAME.yaml (omit with --resume)")
     p.add_argument("overrides", nargs="*", help="dotted.key=value overrides, e.g. rl.episodes=500")
-    p.add_argument("--out", default=None, help="run directory (default runs/NAME)")
-    p.add_argument("--resume", default=None, help="continue the run in this directory from its last checkpoint")
+    p.add_argument("--out", default=None, help="run directory (default: runs/NAME)")
+    p.add_argument("--resume", default=None, help="continue the run in this directory from its last checkpoint (default: a new run)")
+    p.add_argument("--force", action="store_true",
+                   help="start over in a run directory that holds a run (its outputs are removed; default: refuse)")
     p.add_argument("--seeds", default=None,
-                   help="comma-separated seeds, e.g. 0,1,2: one run per seed in OUT/seed_<s>, mean/SD in OUT/seeds.json")
-    _add_executor_flags(p, "with --seeds: local (one run after the other) or ray (one Ray task per seed)",
+                   help="comma-separated seeds, e.g. 0,1,2: one run per seed in OUT/seed_<s>, mean/SD in OUT/seeds.json (default: one run, the recipe's seed)")
+    _add_executor_flags(p, ("local", "ray"),
+                        "with --seeds: local (one run after the other) or ray (one Ray task per seed)",
                         "with --seeds --executor ray: CPUs of the local Ray runtime (default: all)", retries=1)
     p.add_argument("--quiet", action="store_true", help="no progress bars")
     p.set_defaults(func=cmd_train)
 
     p = sub.add_parser("reproduce", help="the paper's Tables I-IV and Figs. 6-7 (Markdown, CSV, PNG)")
-    p.add_argument("experiment", choices=("table1", "table2", "table3", "table4", "fig6", "fig7", "all"))
+    p.add_argument("experiment", choices=EXPERIMENTS, help="a table or figure of the paper, or all of them")
     p.add_argument("--quick", action="store_true", help="few sets and cases (minutes); the outputs state the sizes")
     p.add_argument("--out", required=True, help="output folder (per-cell results under OUT/cells/ are reused)")
     p.add_argument("--checkpoint-dir", default=None, help="folder of the planner weights (default: checkpoints/)")
     p.add_argument("--defense-dir", default=None, help="folder of dae.pt, ssr.pt, pid_piper.pt (default: checkpoints/)")
-    p.add_argument("--dae-history", default="oracle", help="DAE history mode: oracle (paper), recursive, received")
-    p.add_argument("--seed", type=int, default=0, help="test-set seed")
-    p.add_argument("--sets", type=int, default=None, help="override the number of test sets of every table")
-    p.add_argument("--cases", type=int, default=None, help="override the cases per set of every table")
-    _add_executor_flags(p, "how cells run: local (this process), processes (a pool) or ray (Ray tasks; needs the "
-                           "distributed extra)", "processes of --executor processes, CPUs of the local Ray runtime "
-                           "of --executor ray (default: all)")
+    p.add_argument("--dae-history", default="oracle", choices=DAE_HISTORIES,
+                   help="DAE history mode: oracle (the paper), recursive, received")
+    p.add_argument("--seed", type=_int_flag(MAX_SEED), default=0, help="test-set seed")
+    p.add_argument("--sets", type=_int_flag(MAX_SETS), default=None,
+                   help="override the number of test sets of every table (default: the paper's, fewer with --quick)")
+    p.add_argument("--cases", type=_int_flag(MAX_CASES), default=None,
+                   help="override the cases per set of every table (default: the paper's, fewer with --quick)")
+    _add_executor_flags(p, EXECUTORS, "how cells run: local (this process), processes (a pool) or ray (Ray tasks; "
+                        "needs the distributed extra)", "processes of --executor processes, CPUs of the local Ray "
+                        "runtime of --executor ray (default: all)")
     p.add_argument("--quiet", action="store_true", help="no progress bars")
     p.set_defaults(func=cmd_reproduce)
 
     p = sub.add_parser("sweep", help="a grid from a YAML spec (planners x defenses x attacks x obstacles x seeds)")
     p.add_argument("spec", help="SPEC.yaml (see docs/distributed.md)")
-    p.add_argument("--out", default=None, help="output folder (default out/sweep_<spec name>; cells reused)")
-    _add_executor_flags(p, "how cells run: local, processes or ray",
+    p.add_argument("--out", default=None, help="output folder, cells reused (default: out/sweep_<spec name>)")
+    _add_executor_flags(p, EXECUTORS, "how cells run: local, processes or ray",
                         "processes of --executor processes, CPUs of the local Ray runtime (default: all)")
     p.add_argument("--quiet", action="store_true", help="no progress bars")
     p.set_defaults(func=cmd_sweep)
 
     p = sub.add_parser("demo", help="the quick-start job: evaluate, plot, summarise")
-    p.add_argument("--out", default="out/demo")
-    p.add_argument("--sets", type=int, default=2)
-    p.add_argument("--cases", type=int, default=50)
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--out", default="out/demo", help="output folder")
+    p.add_argument("--sets", type=_int_flag(MAX_SETS), default=2, help="seeded test sets")
+    p.add_argument("--cases", type=_int_flag(MAX_CASES), default=50, help="cases per set")
+    p.add_argument("--seed", type=_int_flag(MAX_SEED), default=0, help="test-set seed")
     p.set_defaults(func=cmd_demo)
+
+    for p in sub.choices.values():
+        _add_common_flags(p)
     return parser
 
 
+def _debug_requested(argv: list[str]) -> bool:
+    """``--debug`` anywhere before a ``--`` (known before parsing, so argparse errors honour it too)."""
+    return "--debug" in (argv[: argv.index("--")] if "--" in argv else argv)
+
+
 def main(argv: list[str] | None = None) -> int:
+    """Run ``daecrit ARGV``; returns the exit code (0 done, 2 user error, 1 failure or bug)."""
+    argv = sys.argv[1:] if argv is None else list(argv)
+    debug = _debug_requested(argv)
     warnings.filterwarnings("ignore", category=DeprecationWarning)
     warnings.filterwarnings("ignore", category=FutureWarning)
-    import torch
+    from .ray_runtime import MissingExtra, shutdown_ray  # light: ray itself is imported on demand
 
-    torch.set_num_threads(1)
+    user_errors = (ConfigError, FileNotFoundError, MissingExtra)
     parser = build_parser()
     try:
-        args = parser.parse_args(argv)
+        try:
+            args = parser.parse_args(argv)
+        except SystemExit as done:  # --help, --version (argparse's errors raise ConfigError)
+            return done.code if isinstance(done.code, int) else 0
         if not getattr(args, "command", None):
             parser.print_help()
             return 2
         if getattr(args, "quiet", False) is False and not sys.stderr.isatty():
             args.quiet = True
+        import torch
+
+        torch.set_num_threads(1)
         return args.func(args)
-    except (UserError, ValueError, FileNotFoundError, MissingExtra) as err:
+    except user_errors as err:
+        if debug:
+            traceback.print_exc()
         print(f"daecrit: error: {err}", file=sys.stderr)
         return 2
+    except Exception:  # a bug: keep its traceback
+        traceback.print_exc()
+        print("daecrit: internal error (the traceback above is a bug, not a bad input)", file=sys.stderr)
+        return 1
     finally:
-        from .ray_runtime import shutdown_ray
-
         shutdown_ray()  # only a runtime this command started
 
 
