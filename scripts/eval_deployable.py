@@ -1,11 +1,14 @@
-"""Compare the deployable defense with the DAE (three histories), Kalman and SSR (issue 9).
+"""Compare the deployable defense with the DAE (three histories), Kalman and SSR (docs/deployable-defense.md).
 
-Runs the evaluation protocol (seeded test sets of ``torchrl_daecrit.evaluation``;
-the same cases, attack seeds and metrics as ``daecrit evaluate``) for every
-(defense, condition) cell and writes one JSON. Conditions are the clean run,
-Table II's six attacks (all obstacles, from step 1), the unseen attacks of
-``torchrl_daecrit.attacks.extra`` and the limitation probes (attacks from step 0,
-physical removal that also copies the velocity). Results are saved after every
+A thin CLI over the evaluation protocol: every (defense, condition) cell is an
+``EvalConfig`` (the fields of :data:`DEFENSES` and :data:`CONDITIONS`) run set by
+set with ``evaluation.protocol.evaluate_set`` -- the same cases, attack seeds,
+stack and metrics as ``daecrit evaluate`` -- and written to one JSON, with a
+markdown table (rows: defenses, columns: conditions). Conditions are the clean
+run, Table II's six attacks (all obstacles, from step 1), the held-out attacks
+and the limitation probes (attacks from step 0, physical removal that also copies
+the velocity). The same grid as a ``daecrit sweep`` spec:
+``recipes/sweeps/deployable.yaml``. Results are saved after every
 cell and cells already in the JSON are skipped, so an interrupted run resumes.
 
     python scripts/eval_deployable.py --checkpoint checkpoints/crit_lstm.pt --sets 15 --cases 200 \
@@ -15,89 +18,68 @@ cell and cells already in the JSON are skipped, so an interrupted run resumes.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import sys
 import time
 from pathlib import Path
 
 import torch
-from torchrl.envs import Compose, TransformedEnv
 
-from torchrl_daecrit.attacks.extra import make_extra_attack
-from torchrl_daecrit.attacks.registry import make_attack
-from torchrl_daecrit.defenses import make_defense
-from torchrl_daecrit.envs.crowd import CrowdNavEnv
 from torchrl_daecrit.evaluation import EvalConfig
 from torchrl_daecrit.evaluation.planners import make_planner
-from torchrl_daecrit.evaluation.protocol import aggregate_sets, make_cases, run_cases
+from torchrl_daecrit.evaluation.protocol import aggregate_sets, evaluate_set
 
-#: label -> (source, name, constructor options, start step); Table II parameters (§VII-C).
-CONDITIONS = {
-    "clean": ("registry", "none", {}, 1),
-    "biased": ("registry", "biased", {"scale": 1.0}, 1),
-    "percentage": ("registry", "percentage", {"scale": 1.25}, 1),
-    "zero": ("registry", "zero", {}, 1),
-    "delay": ("registry", "delay", {"scale": 1}, 1),
-    "rotation": ("registry", "rotation", {}, 1),
-    "physical_removal": ("registry", "physical_removal", {}, 1),
-    # unseen attacks (attacks/extra.py)
-    "slow_drift": ("extra", "slow_drift", {"rate": 0.05}, 1),
-    "freeze": ("extra", "freeze", {}, 1),
-    "ghost_offset": ("extra", "ghost_offset", {"offset": 1.0}, 1),
-    "repel": ("extra", "repel", {"distance": 1.0}, 1),
+#: label -> the EvalConfig fields of the condition; Table II parameters (Sec. VII-C).
+CONDITIONS: dict[str, dict] = {
+    "clean": {},
+    "biased": {"attack": "biased", "attack_scale": 1.0},
+    "percentage": {"attack": "percentage", "attack_scale": 1.25},
+    "zero": {"attack": "zero"},
+    "delay": {"attack": "delay", "attack_scale": 1},
+    "rotation": {"attack": "rotation"},
+    "physical_removal": {"attack": "physical_removal"},
+    # unseen attacks (held out of every training mixture, docs/attacks.md)
+    "slow_drift": {"attack": "slow_drift", "attack_options": {"rate": 0.05}},
+    "freeze": {"attack": "freeze"},
+    "ghost_offset": {"attack": "ghost_offset", "attack_options": {"offset": 1.0}},
+    "repel": {"attack": "repel", "attack_options": {"distance": 1.0}},
     # limitation probes
-    "biased@0": ("registry", "biased", {"scale": 1.0}, 0),
-    "zero@0": ("registry", "zero", {}, 0),
-    "removal+vel": ("registry", "physical_removal", {"copy_velocity": True}, 1),
+    "biased@0": {"attack": "biased", "attack_scale": 1.0, "attack_start": 0},
+    "zero@0": {"attack": "zero", "attack_start": 0},
+    "removal+vel": {"attack": "physical_removal", "attack_options": {"copy_velocity": True}},
 }
 GROUPS = {
     "table2": ["clean", "biased", "percentage", "zero", "delay", "rotation", "physical_removal"],
     "unseen": ["slow_drift", "freeze", "ghost_offset", "repel"],
     "limits": ["biased@0", "zero@0", "removal+vel"],
 }
-#: label -> (registry name, options).
-DEFENSES = {
-    "none": ("none", {}),
-    "deployable": ("deployable", {}),
-    "dae_oracle": ("dae", {"history": "oracle"}),
-    "dae_recursive": ("dae", {"history": "recursive"}),
-    "dae_received": ("dae", {"history": "received"}),
-    "kalman": ("kalman", {}),
-    "ssr": ("ssr", {}),
+#: label -> the EvalConfig fields of the defense.
+DEFENSES: dict[str, dict] = {
+    "none": {},
+    "deployable": {"defense": "deployable"},
+    "dae_oracle": {"defense": "dae", "dae_history": "oracle"},
+    "dae_recursive": {"defense": "dae", "dae_history": "recursive"},
+    "dae_received": {"defense": "dae", "dae_history": "received"},
+    "kalman": {"defense": "kalman"},
+    "ssr": {"defense": "ssr"},
 }
 METRICS = ("success", "collision", "timeout", "nav_time", "correction_error", "correction_error_all",
            "attack_strength")
 
 
-def attack_seed(seed: int, set_index: int) -> int:
-    """The attack seed of ``daecrit evaluate`` for a test set (evaluation/protocol.py)."""
-    return (seed * 1_000_003 + set_index * 7_919 + 17) % (2**31)
-
-
-def build_attack(condition: str, seed: int):
-    source, name, opts, start = CONDITIONS[condition]
-    if name == "none":
-        return None
-    opts = dict(opts)
-    if source == "extra":
-        return make_extra_attack(name, start=start, seed=seed, **opts)
-    scale = opts.pop("scale", None)
-    return make_attack(name, scale=scale, start=start, seed=seed, **opts)
+def cell_config(cfg: EvalConfig, defense: str, condition: str) -> EvalConfig:
+    """The protocol ``cfg`` with the fields of ``defense`` and ``condition``."""
+    return dataclasses.replace(cfg, **DEFENSES[defense], **CONDITIONS[condition])
 
 
 def run_cell(cfg: EvalConfig, defense: str, condition: str, policy, action_mode: str, log) -> dict:
     """All test sets of one (defense, condition); the aggregate of ``evaluation.protocol``."""
-    name, opts = DEFENSES[defense]
+    cell = cell_config(cfg, defense, condition)
     sets, t0 = [], time.perf_counter()
-    for s in range(cfg.sets):
-        transforms = [t for t in (build_attack(condition, attack_seed(cfg.seed, s)),) if t is not None]
-        if name != "none":
-            transforms.append(make_defense(name, **opts))
-        base = CrowdNavEnv(batch_size=cfg.cases, obstacles=cfg.obstacles, scenario=cfg.scenario,
-                           num_robots=cfg.robots, robot_visible=cfg.robot_visible, action_mode=action_mode)
-        env = TransformedEnv(base, Compose(*transforms)) if transforms else base
-        res = run_cases(env, policy, make_cases(cfg, s), cfg.max_steps)
-        sets.append({"metrics": res.metrics(), "per_robot": res.per_robot()})
+    for s in range(cell.sets):
+        r = evaluate_set(cell, s, policy, action_mode)
+        sets.append({"metrics": r["metrics"], "per_robot": r["per_robot"]})
         log(f"  {defense}/{condition} set {s}: success {sets[-1]['metrics']['success']:.3f}")
     out = aggregate_sets(sets)
     out["wall_time_s"] = time.perf_counter() - t0
@@ -200,15 +182,14 @@ def main(argv: list[str] | None = None) -> int:
         p.error(f"{out_path} holds another protocol {data.get('protocol')}; use another --json")
     data.setdefault("protocol", protocol)
     data.setdefault("command", "python scripts/eval_deployable.py " + " ".join(sys.argv[1:] if argv is None else argv))
-    data.setdefault("conditions", {c: list(CONDITIONS[c][:2]) + [CONDITIONS[c][2], CONDITIONS[c][3]]
-                                   for c in CONDITIONS})
+    data.setdefault("conditions", CONDITIONS)
     results = data.setdefault("results", {})
     for d in defenses:
         for c in conditions:
             if c in results.get(d, {}):
                 continue
             log(f"{d} / {c} ...")
-            pol = dae_policy if DEFENSES[d][0] == "dae" else policy
+            pol = dae_policy if DEFENSES[d].get("defense") == "dae" else policy
             results.setdefault(d, {})[c] = run_cell(cfg, d, c, pol, action_mode, log)
             out_path.parent.mkdir(parents=True, exist_ok=True)
             tmp = out_path.with_suffix(".tmp")

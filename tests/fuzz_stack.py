@@ -25,21 +25,15 @@ from pathlib import Path
 import numpy as np
 import torch
 from tensordict import TensorDictBase
-from torchrl.envs import Compose, TransformedEnv
 from torchrl.envs.transforms import Transform
 
 from torchrl_daecrit import keys as K
-from torchrl_daecrit.attacks.registry import ATTACKS, make_attack
 from torchrl_daecrit.envs.crowd import MAX_OBSTACLES, CrowdNavEnv
 from torchrl_daecrit.envs.orca import OrcaPolicy
 from torchrl_daecrit.envs.scenarios import Scenario
+from torchrl_daecrit.evaluation.stack import attack_names, make_stack
 from torchrl_daecrit.models.registry import VALUE_NETS, make_value_net
 from torchrl_daecrit.planning.lookahead import LookaheadPolicy
-
-try:  # held-out attacks (issue 9); fuzzed too when present
-    from torchrl_daecrit.attacks.extra import EXTRA_ATTACKS, make_extra_attack
-except ImportError:  # pragma: no cover - not written yet
-    EXTRA_ATTACKS, make_extra_attack = {}, None
 
 __all__ = [
     "ALL_ATTACKS", "DEFENSES", "HOSTILE_VALUES", "PLANNERS", "Case", "Counter", "HostileObservation", "Snapshot",
@@ -58,7 +52,7 @@ HOSTILE_VALUES: dict[str, float | None] = {
     "at_robot": None,
     "one_point": None,
 }
-ALL_ATTACKS = tuple(ATTACKS) + tuple(sorted(EXTRA_ATTACKS))
+ALL_ATTACKS = attack_names()  # the registry's and the held-out attacks
 PLANNERS = tuple(VALUE_NETS) + ("checkpoint", "orca")
 
 
@@ -195,8 +189,8 @@ def _value_net(name: str, seed: int):
 
 
 def _checkpoint_net(seed: int):
-    """A tiny planner checkpoint written and read back through ``training.checkpoints``."""
-    from torchrl_daecrit.training.checkpoints import load_planner, save_planner
+    """A tiny planner checkpoint written and read back through ``models.checkpoints``."""
+    from torchrl_daecrit.models.checkpoints import load_planner, save_planner
 
     if "crit_lstm" not in _CKPT_CACHE:
         path = Path(tempfile.mkdtemp(prefix="fuzz_ckpt_")) / "planner.pt"
@@ -243,37 +237,38 @@ def _n_max(case: Case) -> int:
     return int(case.obstacles)
 
 
-def _attack(case: Case, n: int):
+def _attack_options(case: Case, n: int) -> dict:
     targets = case.targets if (n > 0 or not isinstance(case.targets, int)) else "all"
     targets = min(targets, n) if isinstance(targets, int) else targets
-    kw = dict(targets=targets, probability=case.probability, seed=case.seed + 11)
-    if case.attack in EXTRA_ATTACKS:
-        return make_extra_attack(case.attack, **kw)
-    return make_attack(case.attack, **kw)
+    return dict(targets=targets, probability=case.probability)
 
 
-def _defense(case: Case):
-    from torchrl_daecrit.defenses.registry import make_defense
-
+def _defense_options(case: Case) -> dict:
     kw = {}
     if case.defense == "dae":
         kw["history"] = case.dae_history
     if case.defense == "delorean":
         kw.update(attack_start=1, attack_end=None)
-    return make_defense(case.defense, **kw)
+    return kw
 
 
 def build_stack(case: Case, action_mode: str):
-    """``TransformedEnv(CrowdNavEnv, Compose(Snapshot, [hostile], attack, [hostile], defense))``."""
+    """``TransformedEnv(CrowdNavEnv, Compose(Snapshot, [hostile], attack, [hostile], defense))``.
+
+    Built by :func:`torchrl_daecrit.evaluation.stack.make_stack` (the evaluation
+    stack), the two test-only transforms passed as its ``first`` / ``before_defense``
+    stages; ``"none"`` attacks and defenses are kept as their no-op transforms.
+    """
     n_max = _n_max(case)
     base = CrowdNavEnv(batch_size=case.batch, obstacles=(0, n_max), n_max=n_max, num_robots=case.robots,
                        action_mode=action_mode, seed=case.seed)
     snap = Snapshot()
     hostile = HostileObservation(case.pos_value, case.vel_value, case.fraction, case.padding, seed=case.seed + 5)
-    attack = _attack(case, base.N)
-    stages = [snap, hostile, attack] if case.hostile_first else [snap, attack, hostile]
-    defense = _defense(case)
-    env = TransformedEnv(base, Compose(*stages, defense))
+    env = make_stack(base, attack=case.attack, attack_options=_attack_options(case, base.N), seed=case.seed + 11,
+                     defense=case.defense, defense_options=_defense_options(case),
+                     first=[snap, hostile] if case.hostile_first else [snap],
+                     before_defense=[] if case.hostile_first else [hostile], keep_none=True)
+    defense = env.transform[-1]
     return env, base, snap, hostile, defense
 
 

@@ -111,6 +111,7 @@ def test_eval_config_options_reach_the_stack_and_the_json():
     assert cfg.to_dict()["attack_options"] == {"copy_velocity": True}
     cfg = EvalConfig(defense="kalman", defense_options={"Q": 0.05})
     assert cfg.to_dict()["defense_options"] == {"Q": 0.05}
+    assert "attack_options" not in cfg.to_dict() and "defense_options" not in EvalConfig().to_dict()
     q = make_eval_env(cfg, 1, "velocity").transform[0].Q
     assert torch.allclose(q, make_defense("kalman", Q=0.05).Q) and not torch.allclose(q, make_defense("kalman").Q)
 
@@ -126,3 +127,50 @@ def test_eval_config_options_reach_the_stack_and_the_json():
 def test_eval_config_rejects_bad_options(kw, match):
     with pytest.raises(ConfigError, match=match):
         EvalConfig(**kw)
+
+
+# --------------------------------------------------------------------------- sweep specs with options
+def test_sweep_entries_carry_attack_and_defense_options():
+    from torchrl_daecrit.evaluation.sweep import sweep_rows, validate_spec
+
+    spec = validate_spec({"planners": ["orca"], "cases": 2,
+                          "defenses": ["none", {"name": "kalman", "options": {"Q": 0.05}}],
+                          "attacks": [{"name": "physical_removal", "options": {"copy_velocity": True}}]})
+    rows = sweep_rows(spec)
+    assert [r["labels"]["defense"] for r in rows] == ["none", "kalman(Q=0.05)"]
+    assert rows[0]["labels"]["attack"] == "physical_removal(copy_velocity=True)"
+    cfg = EvalConfig(**rows[1]["config"])
+    assert cfg.attack_options == {"copy_velocity": True} and cfg.defense_options == {"Q": 0.05}
+
+
+@pytest.mark.parametrize("entry, match", [
+    ({"name": "biased", "options": {"scale": 2.0}}, r"attacks\[0\].*'scale' is set by attack_scale"),
+    ({"name": "biased", "options": [1]}, r"attacks\[0\].*must be a mapping"),
+])
+def test_sweep_rejects_bad_options_naming_the_entry(entry, match):
+    from torchrl_daecrit.evaluation.sweep import validate_spec
+
+    with pytest.raises(ConfigError, match=match):
+        validate_spec({"planners": ["orca"], "attacks": [entry]})
+
+
+def test_deployable_sweep_spec_is_the_eval_deployable_grid():
+    """recipes/sweeps/deployable.yaml runs the same EvalConfigs as scripts/eval_deployable.py."""
+    import dataclasses
+    import importlib.util
+    from pathlib import Path
+
+    from torchrl_daecrit.evaluation.sweep import load_spec, sweep_rows
+
+    root = Path(__file__).resolve().parents[1]
+    spec = importlib.util.spec_from_file_location("eval_deployable", root / "scripts" / "eval_deployable.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    rows = sweep_rows(load_spec(root / "recipes" / "sweeps" / "deployable.yaml"))
+    labels = [r["labels"]["attack"] for r in rows]
+    assert labels == [c for g in ("table2", "unseen", "limits") for c in mod.GROUPS[g]]
+    base = EvalConfig(planner="crit_lstm", checkpoint="checkpoints/crit_lstm_ft15.pt", obstacles="1-15",
+                      sets=15, cases=200, seed=0)
+    for r in rows:
+        want = mod.cell_config(base, "deployable", r["labels"]["attack"])
+        assert dataclasses.asdict(EvalConfig(**r["config"])) == dataclasses.asdict(want), r["id"]

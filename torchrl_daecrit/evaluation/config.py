@@ -110,6 +110,10 @@ class EvalConfig:
 
     Test case ``(seed, set, case)`` is a pure function of its indices
     (:func:`torchrl_daecrit.envs.test_case`), disjoint from training episodes.
+    ``attack_options`` / ``defense_options`` are further keyword options of the
+    attack / defense constructor (e.g. ``{"copy_velocity": True}``, ``{"Q": 0.05}``);
+    keys that have their own field (``scale``, ``start``, ``checkpoint``, ``history``, ...)
+    are rejected. The env is built by :func:`~.stack.eval_stack_kwargs`.
     """
 
     planner: str = "orca"
@@ -202,6 +206,11 @@ class EvalConfig:
             raise ConfigError(f"attack_targets={self.attack_targets!r} must be 'all', 'nearest' or a positive integer")
 
     def to_dict(self) -> dict:
+        """JSON-ready fields; ``attack_options`` / ``defense_options`` only when set, so the
+        dicts (and the cell keys hashed from them) of configs without options stay as they were."""
         d = dataclasses.asdict(self)
         d["obstacles"] = list(self.obstacles)
+        for k in ("attack_options", "defense_options"):
+            if not d[k]:
+                del d[k]
         return d

@@ -1,4 +1,4 @@
-"""The evaluation protocol (DESIGN.md Sec. 9): seeded test sets, batched episodes, metrics.
+"""The evaluation protocol (paper Sec. VII-B; docs/evaluation.md): seeded test sets, batched episodes, metrics.
 
 A test set is ``cases`` i.i.d. cases ``test_case(seed, set, case)``; all cases of a
 set run at once as one batched env (rows freeze when done; the planner is only
@@ -6,7 +6,8 @@ called on the rows that still have an active robot). Per set we record
 success / collision / timeout rates, NavTime (mean over successes, s), DecTime
 (mean wall time per robot decision, s), the correction error (mean ``|p_hat -
 p_true|`` over attacked entries and over all entries) and the attack strength
-(mean ``|p_received - p_true|`` over attacked entries); the result holds the mean,
+(mean ``|p_received - p_true|`` over attacked entries), accumulated by
+:class:`~.metrics.ErrorMeter`; the result holds the mean,
 SD (ddof 1) and per-set values of each.
 
 Multi-robot runs (``robots = K > 1``, the paper's Algorithm 2): every robot has its
@@ -31,8 +32,10 @@ from .. import __version__
 from .. import keys as K
 from ..envs.crowd import CrowdNavEnv
 from ..envs.scenarios import Scenario, crowdnav_case, test_case
+from ..errors import ConfigError
 from .config import EvalConfig
-from .planners import make_planner
+from .metrics import ErrorMeter, ratio
+from .planners import make_planner, weights_record
 from .stack import eval_stack_kwargs, make_stack
 
 __all__ = [
@@ -85,7 +88,6 @@ class SetResult:
     def metrics(self) -> dict[str, float | None]:
         flat = [o for case in self.outcomes for o in _as_list(case)]
         n = len(flat)
-        ratio = lambda s, c: (s / c) if c else None  # noqa: E731
         team = [all(o == "success" for o in _as_list(case)) for case in self.outcomes]
         return {
             "success": flat.count("success") / n,
@@ -146,11 +148,6 @@ def preflight(cfg: EvalConfig):
     return policy, action_mode
 
 
-def _sum_count(err: torch.Tensor, sel: torch.Tensor) -> tuple[float, int]:
-    sel = sel & torch.isfinite(err)
-    return float(err[sel].double().sum()), int(sel.sum())
-
-
 def _act(policy, td: TensorDictBase, rows_active: torch.Tensor) -> tuple[TensorDictBase, float | None]:
     """Call ``policy`` on the rows with an active robot only; finished rows get a zero action.
 
@@ -183,7 +180,7 @@ def run_cases(env, policy: Callable[[TensorDictBase], TensorDictBase], cases: li
     Kr = base.K
     shape = (base.B, Kr)
     finish_time = torch.full(shape, math.nan, dtype=torch.float64)
-    ca, call, st = [0.0, 0], [0.0, 0], [0.0, 0]
+    meter = ErrorMeter()
     dec_sum, dec_n, steps = 0.0, 0, 0
 
     def robot_flags(td):
@@ -199,16 +196,7 @@ def run_cases(env, policy: Callable[[TensorDictBase], TensorDictBase], cases: li
         if not active.any():
             break
         # Correction error and attack strength on the observation the planner acts on.
-        sel = td[K.OBS_MASK].reshape(*shape, -1) & active.unsqueeze(-1)
-        truth = td[K.TRUE_POS].reshape(*shape, -1, 2)
-        est = td[K.OBS_POS].reshape(*shape, -1, 2)
-        received = td.get(K.RECEIVED_POS, td[K.OBS_POS]).reshape(*shape, -1, 2)
-        attacked = td.get(K.ATTACK_MASK, torch.zeros_like(td[K.OBS_MASK])).reshape(*shape, -1) & sel
-        err = torch.linalg.vector_norm(est - truth, dim=-1)
-        for acc, e, m in ((ca, err, attacked), (call, err, sel), (st, torch.linalg.vector_norm(received - truth, dim=-1), attacked)):
-            a, n = _sum_count(e, m)
-            acc[0] += a
-            acc[1] += n
+        meter.update(td, active)
         rows_active = active.any(-1)
         n_rows = int(rows_active.sum())
         t0 = time.perf_counter()
@@ -229,7 +217,9 @@ def run_cases(env, policy: Callable[[TensorDictBase], TensorDictBase], cases: li
             if o == "success":
                 nav.append(float(finish_time[b, k]))
         outcomes.append(row[0] if Kr == 1 else row)
-    return SetResult(outcomes, nav, dec_sum / max(dec_n, 1), tuple(ca), tuple(call), tuple(st), steps)
+    sums = meter.sums
+    return SetResult(outcomes, nav, dec_sum / max(dec_n, 1), tuple(sums["correction_error"]),
+                     tuple(sums["correction_error_all"]), tuple(sums["attack_strength"]), steps)
 
 
 def evaluate_set(cfg: EvalConfig, set_index: int, policy=None, action_mode: str | None = None) -> dict:
@@ -240,7 +230,7 @@ def evaluate_set(cfg: EvalConfig, set_index: int, policy=None, action_mode: str 
     "episodes": int, "wall_time_s": float}``.
     """
     if not (isinstance(set_index, int) and set_index >= 0):
-        raise ValueError(f"set_index={set_index!r} must be an integer >= 0")
+        raise ConfigError(f"set_index={set_index!r} must be an integer >= 0")
     t0 = time.perf_counter()
     if policy is None:
         policy, action_mode = make_planner(cfg)
@@ -304,6 +294,7 @@ def evaluate(cfg: EvalConfig, progress: bool = False, policy=None, action_mode: 
         outcomes.extend(r["outcomes"])
     result = aggregate_sets(sets)
     result["config"] = cfg.to_dict()
+    result["weights"] = weights_record(cfg)  # resolved path + sha256 of the planner's and defense's weights
     result["version"] = __version__
     result["wall_time_s"] = time.perf_counter() - t0
     if cfg.per_case:

@@ -58,7 +58,7 @@ def attack_names() -> tuple[str, ...]:
     """Every attack name :func:`build_attack` accepts (the registry's, then held-out ones not in it yet)."""
     from ..attacks.registry import ATTACKS
 
-    return tuple(ATTACKS) + tuple(n for n in _extra_attacks() if n not in ATTACKS)
+    return tuple(ATTACKS) + tuple(sorted(n for n in _extra_attacks() if n not in ATTACKS))
 
 
 def _constructor_error(err: TypeError, what: str) -> TypeError | ConfigError:

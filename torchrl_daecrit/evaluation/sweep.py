@@ -13,8 +13,9 @@ The spec (YAML; every key checked, errors name the key and the value)::
     name: defenses_vs_biased        # optional, labels the outputs
     checkpoint_dir: checkpoints     # optional: P.pt / dae_P.pt per planner P (default: shipped weights)
     planners: [crit_lstm, {name: sarl, checkpoint: runs/sarl/planner.pt, label: SARL-mine}]
-    defenses: [none, {name: dae, history: oracle}]             # default [none]
-    attacks: [none, {name: biased, scale: 2.0, targets: all, start: 1}]  # default [none]
+    defenses: [none, {name: dae, history: oracle}, {name: kalman, options: {Q: 0.05}}]  # default [none]
+    attacks: [none, {name: biased, scale: 2.0, targets: all, start: 1},  # default [none]
+              {name: physical_removal, options: {copy_velocity: true}}]
     obstacles: [1-10]               # LO-HI ranges, default [1-10]
     seeds: [0, 1]                   # test-set seeds, default [0]
     sets: 2                         # test sets per row, default 1
@@ -33,8 +34,10 @@ import yaml
 from .. import __version__
 from .config import EvalConfig, parse_obstacle_range
 from ..checkpoint_io import atomic_write_json
+from ..errors import ConfigError
 from ..provenance import git_commit
 from .executors import CellsFailed, pending_cells, run_cells
+from .planners import weights_record
 from .tables import Column, Table, summarize
 
 __all__ = ["SPEC_KEYS", "load_spec", "validate_spec", "sweep_rows", "run_sweep", "write_failure_report"]
@@ -44,8 +47,8 @@ SPEC_KEYS = {
     "name": "a label for the outputs",
     "checkpoint_dir": "folder of P.pt / dae_P.pt planner weights",
     "planners": "list of planner names or {name, checkpoint, label}",
-    "defenses": "list of defense names or {name, checkpoint, history, label}",
-    "attacks": "list of attack names or {name, scale, targets, start, end, probability, label}",
+    "defenses": "list of defense names or {name, checkpoint, history, options, label}",
+    "attacks": "list of attack names or {name, scale, targets, start, end, probability, options, label}",
     "obstacles": "list of LO-HI obstacle ranges",
     "seeds": "list of test-set seeds",
     "sets": "test sets per row",
@@ -57,9 +60,10 @@ _FIXED = ("scenario", "robots", "robot_visible", "case_mode", "max_steps")
 #: Entry keys of each axis -> the EvalConfig field they set (``name`` sets the axis' own field).
 _ENTRY_KEYS = {
     "planners": {"name": "planner", "checkpoint": "checkpoint", "label": None},
-    "defenses": {"name": "defense", "checkpoint": "defense_checkpoint", "history": "dae_history", "label": None},
+    "defenses": {"name": "defense", "checkpoint": "defense_checkpoint", "history": "dae_history",
+                 "options": "defense_options", "label": None},
     "attacks": {"name": "attack", "scale": "attack_scale", "targets": "attack_targets", "start": "attack_start",
-                "end": "attack_end", "probability": "attack_probability", "label": None},
+                "end": "attack_end", "probability": "attack_probability", "options": "attack_options", "label": None},
 }
 #: Metrics of the sweep table (mean and SD of each).
 TABLE_METRICS = (("success", "Success"), ("collision", "Collision"), ("timeout", "Timeout"),
@@ -67,8 +71,8 @@ TABLE_METRICS = (("success", "Success"), ("collision", "Collision"), ("timeout",
                  ("attack_strength", "Strength"))
 
 
-def _err(where: str, msg: str) -> ValueError:
-    return ValueError(f"sweep spec {where}: {msg}")
+def _err(where: str, msg: str) -> ConfigError:
+    return ConfigError(f"sweep spec {where}: {msg}")
 
 
 def _int(where: str, value: Any, low: int) -> int:
@@ -109,10 +113,10 @@ def _entries(spec: dict, axis: str, default: list) -> list[dict]:
 def validate_spec(spec: Any) -> dict:
     """Check a spec (a mapping) and return it normalised: every axis a list of mappings, defaults filled.
 
-    Raises ValueError naming the bad key or value (``sweep spec attacks[1]: ...``).
+    Raises ConfigError naming the bad key or value (``sweep spec attacks[1]: ...``).
     """
     if not isinstance(spec, dict):
-        raise ValueError(f"sweep spec must be a mapping of keys ({', '.join(SPEC_KEYS)}), got {type(spec).__name__}")
+        raise ConfigError(f"sweep spec must be a mapping of keys ({', '.join(SPEC_KEYS)}), got {type(spec).__name__}")
     for k in spec:
         if k not in SPEC_KEYS:
             raise _err(repr(k), f"unknown key; valid: {', '.join(SPEC_KEYS)}")
@@ -163,22 +167,25 @@ def load_spec(path: str | Path) -> dict:
     """Read and validate a spec file (:func:`validate_spec`)."""
     path = Path(path)
     if not path.is_file():
-        raise FileNotFoundError(f"sweep spec not found: {str(path)!r}")
+        raise ConfigError(f"sweep spec not found: {str(path)!r}")
     try:
         raw = yaml.safe_load(path.read_text())
     except yaml.YAMLError as err:
-        raise ValueError(f"sweep spec {str(path)!r} is not valid YAML: {err}") from None
+        raise ConfigError(f"sweep spec {str(path)!r} is not valid YAML: {err}") from None
     return validate_spec(raw)
 
 
 def _label(entry: dict, axis: str) -> str:
     if "label" in entry:
         return entry["label"]
+    options = [f"{k}={v}" for k, v in entry.get("options", {}).items()]
     if axis == "attacks" and entry["name"] != "none":
         params = [f"{k}={entry[k]}" for k in ("scale", "targets", "start", "end", "probability") if k in entry]
+        params += options
         return f"{entry['name']}({', '.join(params)})" if params else entry["name"]
-    if axis == "defenses" and entry["name"] == "dae" and "history" in entry:
-        return f"dae({entry['history']})"
+    if axis == "defenses":
+        params = ([entry["history"]] if entry["name"] == "dae" and "history" in entry else []) + options
+        return f"{entry['name']}({', '.join(params)})" if params else entry["name"]
     return entry["name"]
 
 
@@ -205,7 +212,7 @@ def sweep_rows(spec: dict) -> list[dict]:
                                   "attack": _label(a, "attacks"), "obstacles": f"{o[0]}-{o[1]}", "seed": s}
                         rid = "|".join(str(v) for v in labels.values())
                         if rid in seen:
-                            raise ValueError(f"sweep spec: row {rid!r} appears twice (an axis lists the same entry "
+                            raise ConfigError(f"sweep spec: row {rid!r} appears twice (an axis lists the same entry "
                                              "twice; give one a different 'label')")
                         seen.add(rid)
                         rows.append({"id": rid, "labels": labels, "config": _row_config(spec, p, d, a, o, s)})
@@ -261,7 +268,7 @@ def run_sweep(spec: dict | str | Path, out: str | Path, executor: str = "local",
         try:
             preflight(EvalConfig(**{**r["config"], "sets": 1, "cases": 1}))
         except ValueError as err:
-            raise ValueError(f"sweep row {r['id']!r}: {err}") from None
+            raise ConfigError(f"sweep row {r['id']!r}: {err}") from None
     cells, owner = experiment_cells(rows)
     cells_dir = out / "cells"
     todo = len(pending_cells(cells, cells_dir))
@@ -287,7 +294,7 @@ def run_sweep(spec: dict | str | Path, out: str | Path, executor: str = "local",
     meta = {"experiment": "sweep", "name": spec["name"], "spec": spec, "command": command, "version": __version__,
             "commit": git_commit(), **stats}
     rows_out = [{"id": r["id"], "labels": r["labels"], "config": {**r["config"], "obstacles": list(r["config"]["obstacles"])},
-                 "summary": s} for r, s in zip(rows, summaries)]
+                 "weights": weights_record(EvalConfig(**r["config"])), "summary": s} for r, s in zip(rows, summaries)]
     atomic_write_json(out / "sweep.json", {**meta, "table": table.to_dict(), "rows": rows_out})
     return {"json": str(out / "sweep.json"), "markdown": str(out / "sweep.md"), "csv": str(out / "sweep.csv"),
             "table": table, "stats": stats}
