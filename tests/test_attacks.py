@@ -1,4 +1,4 @@
-"""Tests of the position deception attacks (torchrl_daecrit.attacks, issue 3)."""
+"""Tests of the position deception attacks (torchrl_daecrit.attacks; docs/attacks.md)."""
 from __future__ import annotations
 
 import doctest
@@ -16,8 +16,12 @@ from torchrl.envs.utils import check_env_specs
 from mocks import LinearMockCrowd
 
 from torchrl_daecrit import keys as K
+from torchrl_daecrit.errors import ConfigError
 from torchrl_daecrit.attacks import (
     ATTACKS,
+    HELD_OUT,
+    SCALE_ARG,
+    TRAINING_ATTACKS,
     AttackMixture,
     AttackSchedule,
     Biased,
@@ -169,7 +173,8 @@ def test_reset_observation_is_attacked_when_scheduled():
 
 
 def test_docstring_examples():
-    for mod in ("base", "biased", "percentage", "zero", "delay", "rotation", "removal", "mixture", "registry"):
+    for mod in ("base", "biased", "percentage", "zero", "delay", "rotation", "removal", "mixture", "registry",
+                "slow_drift", "ghost_offset", "freeze"):
         res = doctest.testmod(importlib.import_module(f"torchrl_daecrit.attacks.{mod}"))
         assert res.failed == 0 and res.attempted > 0, mod
 
@@ -430,6 +435,67 @@ def test_dae_training_mixture_members():
     assert mix.attacks[0].scale == 1.0 and mix.attacks[1].factor == 2.0
 
 
+@pytest.mark.parametrize("name", sorted(HELD_OUT))
+def test_training_mixtures_refuse_held_out_attacks(name):
+    held = make_attack(name, seed=0)
+    assert held.held_out
+    with pytest.raises(ConfigError, match=f"{name}.*held out"):
+        AttackMixture([Biased(1.0), held])
+    with pytest.raises(ConfigError, match="held out"):
+        dae_training_mixture(seed=0).__class__([held], per="episode")
+    mix = AttackMixture([Biased(1.0), held], allow_held_out=True, seed=0)  # an evaluation-only mixture
+    assert mix.held_out and not dae_training_mixture().held_out
+    assert {a.name for a in dae_training_mixture().attacks} <= TRAINING_ATTACKS
+
+
+def test_mixture_declares_the_union_of_its_members_keys():
+    mix = AttackMixture([PhysicalRemoval(copy_velocity=True), Delay(1), make_attack("repel")], allow_held_out=True)
+    assert {K.OBS_VEL, K.TRUE_PREV_POS, K.ROBOT_STATE} <= set(mix.in_keys)
+    assert K.OBS_VEL in mix.out_keys and mix.in_keys_inv == [] and mix.out_keys_inv == []
+    assert K.OBS_VEL not in dae_training_mixture().out_keys
+
+
+class ReadsUndeclared(PositionAttack):
+    """A buggy user attack: reads OBS_VEL without declaring it."""
+
+    name = "buggy"
+
+    def corrupt(self, pos, true_pos, ctx):
+        return pos + ctx.get(K.OBS_VEL)
+
+
+class ReadsDeclared(ReadsUndeclared):
+    def reads(self):
+        return (K.OBS_VEL,)
+
+
+def test_reading_an_undeclared_key_is_an_error():
+    td = hand_td(P, mask=M, vel=torch.ones_like(P))
+    with pytest.raises(KeyError, match="obstacle_vel.*not in its in_keys"):
+        ReadsUndeclared()(td.clone())
+    out = ReadsDeclared()(td.clone())
+    assert out[K.OBS_POS][0, 0].tolist() == [2.0, 3.0] and K.OBS_VEL in ReadsDeclared().in_keys
+    with pytest.raises(KeyError, match="obstacle_vel.*not in its in_keys"):  # the ctx.vel shortcut too
+        _ctx().vel
+
+
+def _ctx():
+    from torchrl_daecrit.attacks import AttackContext
+
+    return AttackContext(mask=M, active=M, generator=torch.Generator(), declared=frozenset({K.OBS_POS}))
+
+
+def test_history_attacks_refuse_offline_use_without_their_state():
+    with pytest.raises(ConfigError, match="attack_delay_true_pos_history"):
+        Delay(3)(hand_td(P, mask=M))
+    with pytest.raises(ConfigError, match="attack_freeze_frozen"):
+        make_attack("freeze")(hand_td(P, mask=M))
+    env = make_env(Delay(3, seed=0), batch_size=2, n=3)
+    step = env.rollout(4, break_when_any_done=False)[:, -1]  # root of the last step holds the state
+    out = Delay(3)(step.exclude("next").clone())  # with its state it works offline
+    assert torch.equal(out[K.OBS_POS][out[K.ATTACK_MASK]], step["attack_delay_true_pos_history"][..., -1, :, :][out[K.ATTACK_MASK]])
+
+
 # --------------------------------------------------------------------------- strength and registry
 def test_attack_strength_sum_and_count():
     td = hand_td(torch.tensor([[[3.0, 4.0], [1.0, 1.0]]]), true_pos=torch.zeros(1, 2, 2))
@@ -444,7 +510,15 @@ def test_attack_strength_sum_and_count():
 
 
 def test_registry_and_make_attack():
-    assert set(ATTACKS) == {"none", "biased", "percentage", "zero", "delay", "rotation", "physical_removal"}
+    paper = {"none", "biased", "percentage", "zero", "delay", "rotation", "physical_removal"}
+    assert set(ATTACKS) == paper | {"slow_drift", "freeze", "ghost_offset", "repel"}
+    assert HELD_OUT == {"slow_drift", "freeze", "ghost_offset", "repel"} and TRAINING_ATTACKS == paper
+    assert all(ATTACKS[n].held_out == (n in HELD_OUT) for n in ATTACKS)
+    assert {SCALE_ARG[n] for n in ("slow_drift", "ghost_offset", "repel")} == {"rate", "offset", "distance"}
+    drift = make_attack("slow_drift", 0.02, targets=1, start=3, end=9, probability=0.5, seed=1)
+    assert drift.rate == 0.02 and drift.schedule == AttackSchedule(3, 9, 1, 0.5)
+    assert make_attack("ghost_offset", 0.5).offset == 0.5 and make_attack("repel", 2.0).distance == 2.0
+    assert make_attack("freeze", start=4).schedule.start_step == 4
     a = make_attack("biased", 2.0, targets=1, start=10, end=20, probability=0.5, seed=0)
     assert isinstance(a, Biased) and a.scale == 2.0
     assert a.schedule == AttackSchedule(10, 20, 1, 0.5)
@@ -465,8 +539,14 @@ def test_registry_and_make_attack():
         (lambda: Rotation(targets="some"), "'some'"),
         (lambda: Rotation(targets=0), "targets=0"),
         (lambda: Rotation(targets=[1, 1]), r"\[1, 1\]"),
-        (lambda: make_attack("laser"), "laser.*biased, delay, none, percentage, physical_removal, rotation, zero"),
+        (lambda: make_attack("laser"), "laser.*biased, delay, freeze, ghost_offset, none, percentage, "
+                                       "physical_removal, repel, rotation, slow_drift, zero"),
         (lambda: make_attack("zero", scale=2.0), "scale=2.0"),
+        (lambda: make_attack("freeze", scale=2.0), "scale=2.0"),
+        (lambda: make_attack("biased", colour=2), "colour"),
+        (lambda: make_attack("slow_drift", -0.1), "rate must be a finite number >= 0"),
+        (lambda: AttackMixture([Rotation(), make_attack("slow_drift")]), "slow_drift.*held out"),
+        (lambda: PhysicalRemoval(copy_velocity=1), "copy_velocity"),
         (lambda: AttackMixture([Rotation()], weights=[-1]), "-1"),
         (lambda: AttackMixture([Rotation()], per="step"), "'step'"),
         (lambda: make_env(Biased(targets=5), n=3).observation_spec, "targets=5.*N=3"),
@@ -474,8 +554,8 @@ def test_registry_and_make_attack():
         (lambda: Biased(targets=4)(hand_td(P)), "targets=4"),
     ],
 )
-def test_bad_input_raises_value_error(build, match):
-    with pytest.raises(ValueError, match=match):
+def test_bad_input_raises_config_error(build, match):
+    with pytest.raises(ConfigError, match=match):
         build()
 
 

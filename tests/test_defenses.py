@@ -17,6 +17,7 @@ from torchrl.envs.utils import check_env_specs
 from mocks import LinearMockCrowd
 
 from torchrl_daecrit import keys as K
+from torchrl_daecrit.errors import ConfigError
 from torchrl_daecrit.defenses import (
     DAE,
     DEFENSE_NAMES,
@@ -187,9 +188,9 @@ def test_swap_is_one_line_and_registry_names():
     # the Kalman filter uses the identified SSR model as dynamics
     ssr = SSRModel.load(shipped_checkpoint("ssr"))
     assert make_defense("kalman").model.A.equal(ssr.A)
-    with pytest.raises(ValueError, match="valid names: none, dae, kalman, ssr, pid_piper, delorean"):
+    with pytest.raises(ConfigError, match="valid names: none, dae, kalman, ssr, pid_piper, delorean"):
         make_defense("kalmann")
-    with pytest.raises(ValueError, match="needs a checkpoint"):
+    with pytest.raises(ConfigError, match="needs a checkpoint"):
         make_defense("dae", checkpoint=None)
 
 
@@ -206,10 +207,12 @@ def test_swap_is_one_line_and_registry_names():
         (lambda: DeloreanDefense(attack_start=5, attack_end=3), "attack_end"),
         (lambda: NoDefense(dt=0.0), "dt must be a positive"),
         (lambda: PIDPiperDefense(PIDPiperLSTM(), tau=0.0), "tau must be > 0"),
+        (lambda: NoDefense(state_prefix="a b"), "state_prefix"),
+        (lambda: NoDefense(max_abs=0), "max_abs"),
     ],
 )
-def test_bad_arguments_raise_value_error(build, match):
-    with pytest.raises(ValueError, match=match):
+def test_bad_arguments_raise_config_error(build, match):
+    with pytest.raises(ConfigError, match=match):
         build()
 
 
@@ -523,7 +526,7 @@ def test_orca_data_is_consistent_and_seeded(small_data):
 
 
 def test_training_corruptions_are_the_papers_three():
-    from torchrl_daecrit.training.dae_fit import TRAINING_ATTACKS, corrupt
+    from torchrl_daecrit.training.fit_dae import TRAINING_ATTACKS, corrupt
 
     p = torch.tensor([[1.0, -2.0], [3.0, 0.5]])
     g = torch.Generator().manual_seed(0)
@@ -537,7 +540,7 @@ def test_training_corruptions_are_the_papers_three():
 
 
 def test_fit_dae_keeps_best_clean_validation_seed(small_data):
-    from torchrl_daecrit.training.dae_fit import DAEFitConfig, fit_dae
+    from torchrl_daecrit.training.fit_dae import DAEFitConfig, fit_dae
 
     train, val = small_data
     model, report = fit_dae(train, val, DAEFitConfig(updates=30, seeds=3, log_every=10))
@@ -554,7 +557,8 @@ def test_fit_dae_keeps_best_clean_validation_seed(small_data):
 
 
 def test_fit_pid_piper_and_ssr_small(small_data):
-    from torchrl_daecrit.training.dae_fit import PIDPiperFitConfig, fit_pid_piper, fit_ssr
+    from torchrl_daecrit.training.fit_pid_piper import PIDPiperFitConfig, fit_pid_piper
+    from torchrl_daecrit.training.fit_ssr import fit_ssr
 
     train, val = small_data
     model, report = fit_pid_piper(train, val, PIDPiperFitConfig(updates=40, seeds=1, batch_size=64))
@@ -567,27 +571,29 @@ def test_fit_pid_piper_and_ssr_small(small_data):
 def test_fit_cli_writes_checkpoint_and_sidecar(tmp_path):
     import json
 
-    from torchrl_daecrit.training.dae_fit import main
+    from torchrl_daecrit.cli import main
 
     out = tmp_path / "ssr.pt"
-    assert main(["--model", "ssr", "--out", str(out), "--samples", "300", "--val-samples", "200", "--quiet"]) == 0
+    recipe = tmp_path / "ssr.yaml"
+    recipe.write_text("stage: dae\nmodel: ssr\nout: never.pt\n")
+    assert main(["train", str(recipe), f"out={out}", "samples=300", "val_samples=200", "--quiet"]) == 0
     side = json.loads(out.with_suffix(".json").read_text())
-    assert side["command"].endswith(f"--model ssr --out {out} --samples 300 --val-samples 200 --quiet")
+    assert side["command"] == f"daecrit train {recipe} out={out} samples=300 val_samples=200"
     assert side["data"]["train"]["samples"] >= 300 and "residual_mean" in side["summary"]["val"]
     assert isinstance(SSRDefense.from_checkpoint(out).model, SSRModel)
 
 
 def test_fit_recipe_overrides_and_unknown_keys(tmp_path):
-    from torchrl_daecrit.training.dae_fit import resolve_fit_config
+    from torchrl_daecrit.training.config import load_config
 
     recipe = tmp_path / "dae.yaml"
     recipe.write_text("stage: dae\nmodel: dae\nout: checkpoints/dae.pt\nseeds: 10\n")
-    cfg = resolve_fit_config(str(recipe), ["seeds=3", "standardise=false"], {"out": "x.pt", "samples": None})
+    cfg = load_config(str(recipe), ["seeds=3", "standardise=false", "out=x.pt"]).config
     assert (cfg["seeds"], cfg["standardise"], cfg["out"], cfg["samples"]) == (3, False, "x.pt", 138_500)
-    with pytest.raises(ValueError, match="unknown fit config key 'sedes'"):
-        resolve_fit_config(str(recipe), ["sedes=3"])
-    with pytest.raises(ValueError, match="'seeds'.*must be of type int"):
-        resolve_fit_config(str(recipe), ["seeds=many"])
+    with pytest.raises(ValueError, match="unknown config key 'sedes'"):
+        load_config(str(recipe), ["sedes=3"])
+    with pytest.raises(ValueError, match="'seeds' must be an integer"):
+        load_config(str(recipe), ["seeds=many"])
     recipe.write_text("stage: dae\nmodel: kalman\nout: k.pt\n")
-    with pytest.raises(ValueError, match="model='kalman' is not allowed"):
-        resolve_fit_config(str(recipe))
+    with pytest.raises(ValueError, match="'model'='kalman' is not allowed"):
+        load_config(str(recipe))

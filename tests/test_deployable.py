@@ -1,4 +1,4 @@
-"""Tests of the deployable defense (GatedDeadReckoning), its fit and the unseen attacks (issue 9)."""
+"""Tests of the deployable defense (GatedDeadReckoning), its fit and the held-out attacks (docs/deployable-defense.md)."""
 from __future__ import annotations
 
 import math
@@ -14,15 +14,18 @@ from torchrl.envs.utils import check_env_specs
 from mocks import LinearMockCrowd
 
 from torchrl_daecrit import keys as K
-from torchrl_daecrit.attacks import ATTACKS, dae_training_mixture
-from torchrl_daecrit.attacks.extra import (
-    EXTRA_ATTACKS,
+from torchrl_daecrit.attacks import (
+    ATTACKS,
+    HELD_OUT,
+    TRAINING_ATTACKS,
     Freeze,
     GhostOffset,
     Repel,
     SlowDrift,
-    make_extra_attack,
+    dae_training_mixture,
+    make_attack,
 )
+from torchrl_daecrit.errors import ConfigError
 from torchrl_daecrit.defenses import DEFENSE_NAMES, NoDefense, make_defense
 from torchrl_daecrit.defenses.deployable import DeadReckoningModel, GatedDeadReckoning
 
@@ -268,7 +271,7 @@ def test_real_env_with_an_attack_is_corrected_exactly():
         assert err.max() < 1e-3 and (nxt[K.RECEIVED_POS] - nxt[K.TRUE_POS]).norm(dim=-1)[m].mean() > 0.5
 
 
-def test_bad_arguments_raise_value_error():
+def test_bad_arguments_raise_config_error():
     for build, match in [
         (lambda: DeadReckoningModel.kinematic(tau=0.0), "tau must be"),
         (lambda: DeadReckoningModel.kinematic(gain=1.5), "gain must be <= 1"),
@@ -278,14 +281,14 @@ def test_bad_arguments_raise_value_error():
         (lambda: GatedDeadReckoning(model="x"), "DeadReckoningModel"),
         (lambda: GatedDeadReckoning(stop_radius=-0.1), "stop_radius"),
     ]:
-        with pytest.raises(ValueError, match=match):
+        with pytest.raises(ConfigError, match=match):
             build()
 
 
 # --------------------------------------------------------------------------- checkpoint and fit
 def test_fit_identifies_the_kinematic_model_and_round_trips(tmp_path):
-    from torchrl_daecrit.training.dae_fit import resolve_fit_config
-    from torchrl_daecrit.training.deployable_fit import DeployableFitConfig, fit_deployable
+    from torchrl_daecrit.training.config import load_config
+    from torchrl_daecrit.training.fit_deployable import DeployableFitConfig, fit_deployable
     from torchrl_daecrit.training.orca_data import OrcaData
 
     g = torch.Generator().manual_seed(0)
@@ -308,7 +311,7 @@ def test_fit_identifies_the_kinematic_model_and_round_trips(tmp_path):
     (tmp_path / "bad.pt").write_bytes(b"truncated")
     with pytest.raises(ValueError, match="bad.pt"):
         DeadReckoningModel.load(tmp_path / "bad.pt")
-    assert resolve_fit_config("recipes/deployable.yaml")["model"] == "deployable"
+    assert load_config("recipes/deployable.yaml").config["model"] == "deployable"
 
 
 def test_shipped_checkpoint_is_small_and_loads():
@@ -343,14 +346,16 @@ def _env_frames(attack, steps=5, robot=(0.0, 0.0)):
     return outs, truths
 
 
-def test_extra_attacks_are_unseen_by_training():
-    assert not set(EXTRA_ATTACKS) & set(ATTACKS)
+def test_held_out_attacks_are_unseen_by_training():
+    held = {"slow_drift": SlowDrift, "freeze": Freeze, "ghost_offset": GhostOffset, "repel": Repel}
+    assert HELD_OUT == set(held) and {n: ATTACKS[n] for n in held} == held
+    assert not HELD_OUT & TRAINING_ATTACKS
     mixture_types = {type(a) for a in dae_training_mixture().attacks}
-    assert not mixture_types & set(EXTRA_ATTACKS.values())
-    with pytest.raises(ValueError, match="valid names: slow_drift"):
-        make_extra_attack("nope")
+    assert not mixture_types & set(held.values())
+    with pytest.raises(ConfigError, match="valid names: .*slow_drift"):
+        make_attack("nope")
     for build in (lambda: SlowDrift(-1.0), lambda: GhostOffset(math.nan), lambda: Repel(True)):
-        with pytest.raises(ValueError, match="must be a finite number >= 0"):
+        with pytest.raises(ConfigError, match="must be a finite number >= 0"):
             build()
 
 

@@ -1,11 +1,10 @@
 """Biased attack: Gaussian offsets on the received positions [Sec. VII-A, VII-B, VII-C]."""
 from __future__ import annotations
 
-import math
-
 import torch
 
-from .base import AttackContext, PositionAttack
+from .base import PositionAttack, non_negative
+from .context import AttackContext
 
 __all__ = ["Biased"]
 
@@ -29,10 +28,8 @@ class Biased(PositionAttack):
     name = "biased"
 
     def __init__(self, scale: float = 1.0, **schedule) -> None:
-        if isinstance(scale, bool) or not isinstance(scale, (int, float)) or not math.isfinite(scale) or scale < 0:
-            raise ValueError(f"Biased scale must be a finite number >= 0, got {scale!r}")
+        self.scale = non_negative("Biased scale", scale)
         super().__init__(**schedule)
-        self.scale = float(scale)
 
     def _repr_args(self) -> str:
         return f"scale={self.scale!r}"

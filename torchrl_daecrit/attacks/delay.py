@@ -4,7 +4,10 @@ from __future__ import annotations
 import torch
 from torchrl.data import Unbounded
 
-from .base import AttackContext, PositionAttack
+from .. import keys as K
+from ..errors import ConfigError
+from .base import PositionAttack
+from .context import AttackContext
 
 __all__ = ["Delay"]
 
@@ -34,28 +37,34 @@ class Delay(PositionAttack):
 
     def __init__(self, steps: int = 1, **schedule) -> None:
         if isinstance(steps, bool) or not isinstance(steps, int) or steps < 1:
-            raise ValueError(f"Delay steps must be an int >= 1, got {steps!r}")
-        super().__init__(**schedule)
+            raise ConfigError(f"Delay steps must be an int >= 1, got {steps!r}")
         self.steps = steps
+        super().__init__(**schedule)
+
+    def reads(self) -> tuple[str, ...]:
+        return (K.TRUE_PREV_POS,) if self.steps == 1 else ()
+
+    def needs_history(self) -> bool:
+        return self.steps > 1
 
     @property
     def history_key(self) -> str:
         return f"{self.state_prefix}_true_pos_history"
 
-    def _extra_state_specs(self, pos_spec) -> dict:
+    def state_specs(self, pos_spec) -> dict:
         if self.steps == 1:
             return {}
         shape = pos_spec.shape
         hist = torch.Size([*shape[:-2], self.steps, *shape[-2:]])
         return {self.history_key: Unbounded(shape=hist, dtype=pos_spec.dtype, device=pos_spec.device)}
 
-    def _init_extra_state(self, pos, true_pos, ctx) -> dict:
+    def init_state(self, pos, true_pos, ctx) -> dict:
         if self.steps == 1:
             return {}
         hist = true_pos.unsqueeze(-3).expand(*true_pos.shape[:-2], self.steps, *true_pos.shape[-2:])
         return {self.history_key: hist.clone()}
 
-    def _advance_extra_state(self, pos, true_pos, ctx) -> dict:
+    def advance_state(self, pos, true_pos, ctx) -> dict:
         if self.steps == 1:
             return {}
         hist = ctx.state[self.history_key]
@@ -66,7 +75,7 @@ class Delay(PositionAttack):
 
     def corrupt(self, pos: torch.Tensor, true_pos: torch.Tensor, ctx: AttackContext) -> torch.Tensor:
         if self.steps == 1:
-            return ctx.require("true_prev_pos")
+            return ctx.get(K.TRUE_PREV_POS)
         if self.history_key not in ctx.state:
-            raise ValueError(f"Delay(steps={self.steps}) needs a position history; apply_tensors supports steps=1 only")
+            raise ConfigError(f"Delay(steps={self.steps}) needs a position history; apply_tensors supports steps=1 only")
         return ctx.state[self.history_key][..., -1, :, :]

@@ -8,7 +8,9 @@ from typing import Literal, Sequence
 import torch
 from torchrl.data import Categorical
 
-from .base import AttackContext, PositionAttack
+from ..errors import ConfigError
+from .base import PositionAttack
+from .context import AttackContext
 from .biased import Biased
 from .percentage import Percentage
 from .zero import ZeroReplacement
@@ -30,6 +32,10 @@ class AttackMixture(PositionAttack):
         per: ``"sample"`` draws an attack independently for every obstacle-step
             entry; ``"episode"`` draws one per robot view and episode (state key
             ``"<state_prefix>_choice"``, ``[*b, 1]`` int64).
+        allow_held_out: a mixture is a training mixture by default and refuses
+            the held-out attacks (``PositionAttack.held_out``, e.g. ``slow_drift``;
+            :data:`~torchrl_daecrit.attacks.registry.HELD_OUT`); ``True`` admits
+            them (an evaluation-only mixture).
         **schedule: :class:`~torchrl_daecrit.attacks.base.PositionAttack` options.
 
     >>> import torch
@@ -46,27 +52,35 @@ class AttackMixture(PositionAttack):
         attacks: Sequence[PositionAttack],
         weights: Sequence[float] | None = None,
         per: Literal["sample", "episode"] = "sample",
+        allow_held_out: bool = False,
         **schedule,
     ) -> None:
         attacks = tuple(attacks)
         if not attacks or not all(isinstance(a, PositionAttack) for a in attacks):
-            raise ValueError(f"attacks must be a non-empty list of PositionAttack, got {attacks!r}")
+            raise ConfigError(f"attacks must be a non-empty list of PositionAttack, got {attacks!r}")
         if weights is None:
             weights = [1.0] * len(attacks)
         weights = [float(w) for w in weights]
         if len(weights) != len(attacks):
-            raise ValueError(f"weights {weights} must have one entry per attack ({len(attacks)})")
+            raise ConfigError(f"weights {weights} must have one entry per attack ({len(attacks)})")
         if not all(math.isfinite(w) and w >= 0 for w in weights) or sum(weights) <= 0:
-            raise ValueError(f"weights {weights} must be finite, >= 0 and have a positive sum")
+            raise ConfigError(f"weights {weights} must be finite, >= 0 and have a positive sum")
         if per not in ("sample", "episode"):
-            raise ValueError(f"per={per!r} is not allowed; use 'sample' or 'episode'")
-        super().__init__(**schedule)
+            raise ConfigError(f"per={per!r} is not allowed; use 'sample' or 'episode'")
+        held = [a.name for a in attacks if a.held_out]
+        if held and not allow_held_out:
+            raise ConfigError(
+                f"attacks {held} are held out from training (never seen by any training mixture); "
+                "pass allow_held_out=True for an evaluation-only mixture"
+            )
         self.attacks = attacks  # a tuple: not registered as sub-modules
         total = sum(weights)
         self.weights = tuple(w / total for w in weights)
         self.per = per
+        self.held_out = bool(held)
         cum = torch.tensor(self.weights, dtype=torch.float64).cumsum(0)
         self._bounds = cum[:-1].float()
+        super().__init__(**schedule)
 
     @property
     def choice_key(self) -> str:
@@ -76,27 +90,39 @@ class AttackMixture(PositionAttack):
         u = torch.rand(shape, generator=self.generator)
         return torch.bucketize(u, self._bounds, right=True).clamp_max(len(self.attacks) - 1).to(device)
 
-    def _extra_state_specs(self, pos_spec) -> dict:
+    def reads(self) -> tuple[str, ...]:
+        out: list[str] = []
+        for a in self.attacks:
+            out += [k for k in a.in_keys if k not in out]
+        return tuple(out)
+
+    def writes_velocity(self) -> bool:
+        return any(a.writes_velocity() for a in self.attacks)
+
+    def needs_history(self) -> bool:
+        return any(a.needs_history() for a in self.attacks)
+
+    def state_specs(self, pos_spec) -> dict:
         specs = {}
         if self.per == "episode":
             shape = torch.Size([*pos_spec.shape[:-2], 1])
             specs[self.choice_key] = Categorical(n=len(self.attacks), shape=shape, dtype=torch.int64, device=pos_spec.device)
         for a in self.attacks:
-            specs.update(a._extra_state_specs(pos_spec))
+            specs.update(a.state_specs(pos_spec))
         return specs
 
-    def _init_extra_state(self, pos, true_pos, ctx) -> dict:
+    def init_state(self, pos, true_pos, ctx) -> dict:
         state = {}
         if self.per == "episode":
             state[self.choice_key] = self._draw_choice((*pos.shape[:-2], 1), pos.device)
         for a in self.attacks:
-            state.update(a._init_extra_state(pos, true_pos, ctx))
+            state.update(a.init_state(pos, true_pos, ctx))
         return state
 
-    def _advance_extra_state(self, pos, true_pos, ctx) -> dict:
+    def advance_state(self, pos, true_pos, ctx) -> dict:
         state = {}
         for a in self.attacks:
-            state.update(a._advance_extra_state(pos, true_pos, ctx))
+            state.update(a.advance_state(pos, true_pos, ctx))
         return state
 
     def corrupt(self, pos: torch.Tensor, true_pos: torch.Tensor, ctx: AttackContext):
@@ -114,7 +140,7 @@ class AttackMixture(PositionAttack):
         idx = choice.unsqueeze(0)
         new_pos = torch.stack(news).gather(0, idx.unsqueeze(-1).expand(1, *pos.shape))[0]
         applicable = torch.stack(apps).gather(0, idx)[0]
-        if ctx.vel is not None and any(v is not None for v in vels):
+        if any(v is not None for v in vels) and ctx.vel is not None:
             v = torch.stack([ctx.vel if v is None else v for v in vels])
             ctx.new_vel = v.gather(0, idx.unsqueeze(-1).expand(1, *ctx.vel.shape))[0]
         return new_pos, applicable
@@ -127,6 +153,7 @@ class AttackMixture(PositionAttack):
 def dae_training_mixture(seed: int | None = None, per: Literal["sample", "episode"] = "sample", **schedule) -> AttackMixture:
     """The DAE's training attacks (Sec. VII-A): Biased(1), Percentage(2), ZeroReplacement.
 
-    Drawn uniformly per sample by default (DESIGN Sec. 6).
+    Drawn uniformly per sample by default (docs/attacks.md, "Mixtures"). Like every
+    :class:`AttackMixture` it refuses the held-out attacks.
     """
     return AttackMixture([Biased(1.0), Percentage(2.0), ZeroReplacement()], per=per, seed=seed, **schedule)

@@ -5,7 +5,9 @@ import math
 
 import torch
 
-from .base import AttackContext, PositionAttack
+from ..errors import ConfigError
+from .base import PositionAttack
+from .context import AttackContext
 
 __all__ = ["Percentage"]
 
@@ -14,7 +16,7 @@ class Percentage(PositionAttack):
     """``p~ = factor * p`` in the world frame.
 
     ``factor=1.25`` is Table II's attack; ``factor=2`` the DAE training attack
-    (Sec. VII-A). See notes/literature.md Sec. 4.3 on Table II's reported strength.
+    (Sec. VII-A). docs/attacks.md ("Measured attack strength") discusses Table II's reported strength.
 
     Args:
         factor: finite multiplier.
@@ -29,9 +31,9 @@ class Percentage(PositionAttack):
 
     def __init__(self, factor: float = 1.25, **schedule) -> None:
         if isinstance(factor, bool) or not isinstance(factor, (int, float)) or not math.isfinite(factor):
-            raise ValueError(f"Percentage factor must be a finite number, got {factor!r}")
-        super().__init__(**schedule)
+            raise ConfigError(f"Percentage factor must be a finite number, got {factor!r}")
         self.factor = float(factor)
+        super().__init__(**schedule)
 
     def _repr_args(self) -> str:
         return f"factor={self.factor!r}"

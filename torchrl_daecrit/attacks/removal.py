@@ -5,7 +5,10 @@ import math
 
 import torch
 
-from .base import AttackContext, PositionAttack
+from .. import keys as K
+from ..errors import ConfigError
+from .base import PositionAttack
+from .context import AttackContext
 
 __all__ = ["PhysicalRemoval", "nearest_other"]
 
@@ -41,8 +44,8 @@ class PhysicalRemoval(PositionAttack):
     position (its true position unless another attack ran first). With no other
     real obstacle (a one-obstacle scene) ``j`` is left unchanged and not marked
     attacked. Which ``j`` are attacked is the schedule's ``targets``;
-    ``targets="nearest"`` (the obstacle nearest the robot) is the reading of
-    notes/literature.md Sec. 4.3, ``"all"`` the default.
+    ``targets="nearest"`` (the obstacle nearest the robot) is the other reading
+    measured in docs/attacks.md, ``"all"`` the default.
 
     Args:
         copy_velocity: also replace ``OBS_VEL[j]`` by ``OBS_VEL[k]``.
@@ -58,9 +61,15 @@ class PhysicalRemoval(PositionAttack):
 
     def __init__(self, copy_velocity: bool = False, **schedule) -> None:
         if not isinstance(copy_velocity, bool):
-            raise ValueError(f"copy_velocity must be a bool, got {copy_velocity!r}")
-        super().__init__(**schedule)
+            raise ConfigError(f"copy_velocity must be a bool, got {copy_velocity!r}")
         self.copy_velocity = copy_velocity
+        super().__init__(**schedule)
+
+    def reads(self) -> tuple[str, ...]:
+        return (K.OBS_VEL,) if self.copy_velocity else ()
+
+    def writes_velocity(self) -> bool:
+        return self.copy_velocity
 
     def _repr_args(self) -> str:
         return f"copy_velocity={self.copy_velocity!r}"

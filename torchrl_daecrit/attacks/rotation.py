@@ -3,7 +3,8 @@ from __future__ import annotations
 
 import torch
 
-from .base import AttackContext, PositionAttack
+from .base import PositionAttack
+from .context import AttackContext
 
 __all__ = ["Rotation"]
 

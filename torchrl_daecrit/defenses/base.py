@@ -31,7 +31,8 @@ observation.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
+from typing import Mapping
 
 import torch
 from tensordict import TensorDictBase
@@ -39,6 +40,7 @@ from torchrl.data import Binary, Composite, Unbounded
 from torchrl.envs.transforms import Transform
 
 from torchrl_daecrit import keys
+from torchrl_daecrit.errors import ConfigError
 
 __all__ = ["DefenseInput", "NoDefense", "PositionDefense"]
 
@@ -54,7 +56,8 @@ class DefenseInput:
         vel: received velocities, non-finite or huge (``> max_speed``) values replaced by zeros.
         mask: ``[*b, N]`` bool, real entries (False for padding).
         t: ``[*b, N]`` int64, the step index of this observation.
-        td: the observation tensordict (for oracle keys).
+        inputs: the declared input tensors found in the tensordict (key -> tensor).
+        declared: the defense's ``in_keys``; :meth:`get` refuses any other key.
     """
 
     received: torch.Tensor
@@ -63,17 +66,36 @@ class DefenseInput:
     vel: torch.Tensor
     mask: torch.Tensor
     t: torch.Tensor
-    td: TensorDictBase
+    inputs: Mapping[str, torch.Tensor] = field(default_factory=dict)
+    declared: frozenset = frozenset()
+
+    def get(self, key: str, default=None) -> torch.Tensor | None:
+        """The declared input ``key`` as found in the tensordict (``default`` when absent).
+
+        Raises:
+            KeyError: ``key`` is not among the defense's ``in_keys`` (a bug of the
+                defense: declare it in ``oracle_keys`` or ``reads``).
+        """
+        if key not in self.declared:
+            raise KeyError(
+                f"the defense reads {key!r}, which is not in its in_keys {sorted(self.declared)}; declare it"
+            )
+        value = self.inputs.get(key)
+        return default if value is None else value
 
 
 class PositionDefense(Transform):
     """Base class of the obstacle-position defenses (one transform interface).
 
-    Subclasses implement :meth:`_state_tail` (shapes of their own state),
-    :meth:`_initial_state` (at reset) and :meth:`_update` (at a step). The base
+    Subclasses implement :meth:`state_shapes` (shapes of their own state),
+    :meth:`init_state` (at reset) and :meth:`advance_state` (at a step); the
+    state hooks share their names with the attacks' (``state_specs``,
+    ``init_state``, ``advance_state``, ``state_keys``; docs/defenses.md). The base
     class keeps two common state entries, ``prev_est`` (the previous output) and
     ``prev_vel`` (the previous received velocity), handles the bookkeeping keys,
-    padding, non-finite inputs and the spec.
+    padding, non-finite inputs, the declared ``in_keys`` / ``out_keys`` (no
+    inverse keys) and the spec. A defense reads only its declared inputs
+    (:meth:`DefenseInput.get`).
 
     Args:
         dt: the simulation step (s), 0.25 in CrowdNav.
@@ -92,26 +114,40 @@ class PositionDefense(Transform):
 
     def __init__(self, *, dt: float = 0.25, max_abs: float = 1e6, state_prefix: str | None = None) -> None:
         if isinstance(dt, bool) or not isinstance(dt, (int, float)) or not (math.isfinite(dt) and dt > 0):
-            raise ValueError(f"dt must be a positive finite number of seconds, got {dt!r}")
+            raise ConfigError(f"dt must be a positive finite number of seconds, got {dt!r}")
         if isinstance(max_abs, bool) or not isinstance(max_abs, (int, float)) or not max_abs > 0:
-            raise ValueError(f"max_abs must be a number > 0, got {max_abs!r}")
+            raise ConfigError(f"max_abs must be a number > 0, got {max_abs!r}")
         prefix = self.default_prefix if state_prefix is None else state_prefix
         if not isinstance(prefix, str) or not prefix.isidentifier():
-            raise ValueError(f"state_prefix must be an identifier-like string, got {prefix!r}")
+            raise ConfigError(f"state_prefix must be an identifier-like string, got {prefix!r}")
         self.dt = float(dt)
         self.max_abs = float(max_abs)
         self.state_prefix = prefix
         in_keys = [keys.OBS_POS, keys.OBS_VEL, keys.OBS_MASK, keys.STEP_COUNT, *self.oracle_keys]
         out_keys = [keys.OBS_POS, keys.RECEIVED_POS, keys.DEFENSE_ACTIVE, *self.state_keys]
-        super().__init__(in_keys=in_keys, out_keys=out_keys)
+        super().__init__(in_keys=in_keys, out_keys=out_keys, in_keys_inv=[], out_keys_inv=[])
 
     # ------------------------------------------------------------------ state
-    def _state_tail(self) -> dict[str, tuple[tuple[int, ...], torch.dtype]]:
+    def state_shapes(self) -> dict[str, tuple[tuple[int, ...], torch.dtype | None]]:
         """Subclass state: ``name -> (shape after [*b, N], dtype)``; dtype None = positions' dtype."""
         return {}
 
     def _all_state_tail(self) -> dict[str, tuple[tuple[int, ...], torch.dtype | None]]:
-        return {"prev_est": ((2,), None), "prev_vel": ((2,), None), **self._state_tail()}
+        return {"prev_est": ((2,), None), "prev_vel": ((2,), None), **self.state_shapes()}
+
+    def state_specs(self, pos_spec) -> dict:
+        """Specs of every state key (key -> spec) for an ``OBS_POS`` spec ``[*b, N, 2]``."""
+        n_shape = pos_spec.shape[:-1]
+        out = {}
+        for name, (tail, dtype) in self._all_state_tail().items():
+            dtype = pos_spec.dtype if dtype is None else dtype
+            shape = torch.Size([*n_shape, *tail])
+            if dtype == torch.bool:
+                spec = Binary(n=shape[-1], shape=shape, dtype=torch.bool, device=pos_spec.device)
+            else:
+                spec = Unbounded(shape=shape, dtype=dtype, device=pos_spec.device)
+            out[self.state_key(name)] = spec
+        return out
 
     def state_key(self, name: str) -> str:
         """The tensordict key of state entry ``name``."""
@@ -122,15 +158,15 @@ class PositionDefense(Transform):
         """All tensordict keys this defense keeps its state under."""
         return [self.state_key(n) for n in self._all_state_tail()]
 
-    def _initial_state(self, inp: DefenseInput, est: torch.Tensor) -> dict[str, torch.Tensor]:
+    def init_state(self, inp: DefenseInput, est: torch.Tensor) -> dict[str, torch.Tensor]:
         """Subclass state at reset, given the (pass-through) estimate ``est``."""
         return {}
 
-    def _update(
+    def advance_state(
         self, inp: DefenseInput, state: dict[str, torch.Tensor]
     ) -> tuple[torch.Tensor, torch.Tensor, dict[str, torch.Tensor]]:
         """One step: returns ``(estimate [*b,N,2], active [*b,N], new subclass state)``."""
-        raise NotImplementedError
+        raise NotImplementedError(f"{type(self).__name__} must implement advance_state(inp, state)")
 
     # ------------------------------------------------------------------ core
     def _input(self, td: TensorDictBase) -> DefenseInput:
@@ -146,7 +182,8 @@ class PositionDefense(Transform):
             t = torch.zeros(mask.shape, dtype=torch.int64, device=mask.device)
         else:
             t = step.reshape(*mask.shape[:-1], 1).to(torch.int64).expand(mask.shape)
-        return DefenseInput(received, pos, valid, vel, mask, t, td)
+        inputs = {k: v for k in self.in_keys if (v := td.get(k, None)) is not None}
+        return DefenseInput(received, pos, valid, vel, mask, t, inputs, frozenset(self.in_keys))
 
     def _read_state(self, td: TensorDictBase) -> dict[str, torch.Tensor] | None:
         state = {}
@@ -163,9 +200,9 @@ class PositionDefense(Transform):
         if state is None:
             est = inp.pos
             active = inp.mask & ~inp.valid
-            new_state = self._initial_state(inp, est)
+            new_state = self.init_state(inp, est)
         else:
-            est, active, new_state = self._update(inp, state)
+            est, active, new_state = self.advance_state(inp, state)
             fallback = state["prev_est"] + self.dt * state["prev_vel"]
             fallback = torch.where(torch.isfinite(fallback), fallback, torch.zeros_like(fallback))
             bad = ~torch.isfinite(est).all(-1)
@@ -204,14 +241,8 @@ class PositionDefense(Transform):
         observation_spec[keys.DEFENSE_ACTIVE] = Binary(
             n=n_shape[-1], shape=n_shape, dtype=torch.bool, device=device
         )
-        for name, (tail, dtype) in self._all_state_tail().items():
-            dtype = pos_spec.dtype if dtype is None else dtype
-            shape = torch.Size([*n_shape, *tail])
-            if dtype == torch.bool:
-                spec = Binary(n=shape[-1], shape=shape, dtype=torch.bool, device=device)
-            else:
-                spec = Unbounded(shape=shape, dtype=dtype, device=device)
-            observation_spec[self.state_key(name)] = spec
+        for key, spec in self.state_specs(pos_spec).items():
+            observation_spec[key] = spec
         return observation_spec
 
     def __repr__(self) -> str:
@@ -227,7 +258,7 @@ class NoDefense(PositionDefense):
 
     default_prefix = "nodef"
 
-    def _update(self, inp, state):
+    def advance_state(self, inp, state):
         pred = state["prev_est"] + self.dt * state["prev_vel"]
         est = torch.where(inp.valid.unsqueeze(-1), inp.pos, pred)
         return est, inp.mask & ~inp.valid, {}

@@ -11,7 +11,7 @@ Which p_{t-1}, v_{t-1} the transform feeds is the ``history`` switch:
   reproduces the paper, but it is an ORACLE: a real robot does not have the
   clean previous state of an obstacle. Use it for reproduction only.
 * ``"recursive"`` — the DAE's own previous output and the previous received
-  velocity (deployable; dead-reckons and drifts, notes/literature.md §5.4).
+  velocity (deployable; dead-reckons and drifts, docs/defenses.md).
 * ``"received"`` — the previous received position (deployable; a persistent
   attack then enters two of the three slots).
 """
@@ -26,6 +26,7 @@ from torch import nn
 from torchrl_daecrit import keys
 from torchrl_daecrit.defenses.base import DefenseInput, PositionDefense
 from torchrl_daecrit.defenses.checkpoint import load_checkpoint, load_state_into, save_checkpoint
+from torchrl_daecrit.errors import ConfigError
 
 __all__ = ["DAE", "DAEDefense", "dae_loss", "DAE_SCHEMA", "DAE_VERSION"]
 
@@ -49,7 +50,7 @@ class DAE(nn.Module):
 
     Args:
         activation: hidden activation, one of relu | leaky_relu | elu | tanh
-            (the paper does not say; notes/literature.md §5.4 found
+            (the paper does not say; docs/defenses.md reports
             leaky_relu with standardised inputs the most robust).
         standardise: if True the input is standardised with the buffers
             ``z_mean``/``z_std`` (set by :meth:`set_standardisation`) and the
@@ -59,7 +60,7 @@ class DAE(nn.Module):
     def __init__(self, activation: str = "leaky_relu", standardise: bool = True) -> None:
         super().__init__()
         if activation not in _ACTIVATIONS:
-            raise ValueError(f"activation must be one of {sorted(_ACTIVATIONS)}, got {activation!r}")
+            raise ConfigError(f"activation must be one of {sorted(_ACTIVATIONS)}, got {activation!r}")
         self.activation = activation
         self.standardise = bool(standardise)
         self.encoder = _mlp((6, 5, 4, 3), activation)
@@ -102,7 +103,7 @@ class DAE(nn.Module):
         try:
             model = cls(**payload["config"])
         except (TypeError, ValueError) as err:
-            raise ValueError(
+            raise ConfigError(
                 f"checkpoint {str(path)!r} has an invalid DAE config {payload['config']!r}: {err}"
             ) from err
         load_state_into(model, payload["state_dict"], path)
@@ -146,9 +147,9 @@ class DAEDefense(PositionDefense):
         **kwargs,
     ) -> None:
         if history not in HISTORY_MODES:
-            raise ValueError(f"history must be one of {HISTORY_MODES}, got {history!r}")
+            raise ConfigError(f"history must be one of {HISTORY_MODES}, got {history!r}")
         if not isinstance(model, DAE):
-            raise ValueError(f"model must be a DAE, got {type(model).__name__}")
+            raise ConfigError(f"model must be a DAE, got {type(model).__name__}")
         self.history = history
         self.oracle_keys = (keys.TRUE_PREV_POS, keys.TRUE_PREV_VEL) if history == "oracle" else ()
         super().__init__(**kwargs)
@@ -160,16 +161,16 @@ class DAEDefense(PositionDefense):
         """Builds the defense from a checkpoint written by :meth:`DAE.save`."""
         return cls(DAE.load(path), history=history, **kwargs)
 
-    def _state_tail(self):
+    def state_shapes(self):
         return {"prev_recv": ((2,), None)}
 
-    def _initial_state(self, inp: DefenseInput, est):
+    def init_state(self, inp: DefenseInput, est):
         return {"prev_recv": est}
 
-    def _update(self, inp: DefenseInput, state):
+    def advance_state(self, inp: DefenseInput, state):
         if self.history == "oracle":
-            p_prev = inp.td.get(keys.TRUE_PREV_POS, None)
-            v_prev = inp.td.get(keys.TRUE_PREV_VEL, None)
+            p_prev = inp.get(keys.TRUE_PREV_POS, None)
+            v_prev = inp.get(keys.TRUE_PREV_VEL, None)
             if p_prev is None or v_prev is None:
                 raise KeyError(
                     f"DAEDefense(history='oracle') needs {keys.TRUE_PREV_POS!r} and {keys.TRUE_PREV_VEL!r} "

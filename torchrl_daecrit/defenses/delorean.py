@@ -1,6 +1,6 @@
 """Delorean: replay-based recovery from a window of trusted states [§VII-D; ref. 20 (Dash et al.)].
 
-Adaptation (notes/literature.md §3.4, variant R3): per obstacle, a ring buffer
+Adaptation (docs/defenses.md, Delorean): per obstacle, a ring buffer
 keeps the last ``window`` (10, paper) position increments p_t − p_{t−1} of
 trusted steps. While the obstacle is under attack, the output replays them in
 chronological order (oldest first, cyclically), starting from the last trusted
@@ -21,6 +21,7 @@ import torch
 
 from torchrl_daecrit import keys
 from torchrl_daecrit.defenses.base import DefenseInput, PositionDefense
+from torchrl_daecrit.errors import ConfigError
 
 __all__ = ["DeloreanDefense"]
 
@@ -46,19 +47,19 @@ class DeloreanDefense(PositionDefense):
     def __init__(self, window: int = 10, *, attack_start: int | None = 10, attack_end: int | None = 20,
                  **kwargs) -> None:
         if int(window) < 1:
-            raise ValueError(f"window must be >= 1, got {window!r}")
+            raise ConfigError(f"window must be >= 1, got {window!r}")
         if attack_start is not None and attack_end is not None and attack_end < attack_start:
-            raise ValueError(f"attack_end ({attack_end}) must be >= attack_start ({attack_start})")
+            raise ConfigError(f"attack_end ({attack_end}) must be >= attack_start ({attack_start})")
         self.window = int(window)
         super().__init__(**kwargs)
         self.attack_start = attack_start
         self.attack_end = attack_end
 
-    def _state_tail(self):
+    def state_shapes(self):
         return {"incs": ((self.window, 2), None), "count": ((), torch.int64), "head": ((), torch.int64),
                 "replay": ((), torch.bool), "k": ((), torch.int64)}
 
-    def _initial_state(self, inp: DefenseInput, est):
+    def init_state(self, inp: DefenseInput, est):
         shape = inp.mask.shape
         zeros_i = torch.zeros(shape, dtype=torch.int64, device=est.device)
         return {"incs": torch.zeros(*shape, self.window, 2, dtype=est.dtype, device=est.device),
@@ -72,11 +73,11 @@ class DeloreanDefense(PositionDefense):
             in_window &= inp.t >= self.attack_start
         if self.attack_end is not None:
             in_window &= inp.t <= self.attack_end
-        attacked = inp.td.get(keys.ATTACK_MASK, None)
+        attacked = inp.get(keys.ATTACK_MASK, None)
         attacked = torch.ones_like(inp.mask) if attacked is None else attacked.to(torch.bool).reshape(inp.mask.shape)
         return inp.mask & in_window & (attacked | was_replaying)
 
-    def _update(self, inp: DefenseInput, state):
+    def advance_state(self, inp: DefenseInput, state):
         prev, W = state["prev_est"], self.window
         replay = self.under_attack(inp, state["replay"])
         count, head, k, incs = state["count"], state["head"], state["k"], state["incs"]

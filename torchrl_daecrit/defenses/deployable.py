@@ -1,13 +1,13 @@
-"""A deployable defense: residual-gated dead reckoning on trusted velocities (issue 9; beyond the paper).
+"""A deployable defense: residual-gated dead reckoning on trusted velocities (beyond the paper).
 
 The paper's DAE needs the obstacle's clean previous state (an oracle, §V and
-notes/literature.md §5.4). This defense uses only what a robot has: the received
+docs/defenses.md). This defense uses only what a robot has: the received
 positions and velocities over time, its own past estimates and the mask.
 
 Threat model of the paper (§III-B): the adversary corrupts positions, the
 velocities stay trusted. In the simulator an obstacle's received velocity at t
 is the one that moved it from p_{t-1} to p_t, so the model (identified by least
-squares on clean ORCA data, ``training/deployable_fit.py``)
+squares on clean ORCA data, ``training/fit_deployable.py``)
 
     track_t = A track_{t-1} + B v_t + c        (A ≈ I, B ≈ Δt I, c ≈ 0)
 
@@ -41,6 +41,7 @@ import torch
 from torchrl_daecrit import keys
 from torchrl_daecrit.defenses.base import DefenseInput, PositionDefense
 from torchrl_daecrit.defenses.checkpoint import load_checkpoint, save_checkpoint
+from torchrl_daecrit.errors import ConfigError
 
 __all__ = [
     "DEPLOYABLE_SCHEMA",
@@ -62,9 +63,9 @@ DEFAULT_STOP_RADIUS = 0.25
 
 def _positive(name: str, value, *, upper: float | None = None) -> float:
     if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value) or value <= 0:
-        raise ValueError(f"{name} must be a finite number > 0, got {value!r}")
+        raise ConfigError(f"{name} must be a finite number > 0, got {value!r}")
     if upper is not None and value > upper:
-        raise ValueError(f"{name} must be <= {upper}, got {value!r}")
+        raise ConfigError(f"{name} must be <= {upper}, got {value!r}")
     return float(value)
 
 
@@ -85,7 +86,7 @@ class DeadReckoningModel:
         self.c = torch.as_tensor(torch.zeros(2) if c is None else c, dtype=torch.float64).reshape(2).clone()
         for name, v in (("A", self.A), ("B", self.B), ("c", self.c)):
             if not torch.isfinite(v).all():
-                raise ValueError(f"DeadReckoningModel {name} must be finite, got {v.tolist()}")
+                raise ConfigError(f"DeadReckoningModel {name} must be finite, got {v.tolist()}")
         self.tau = _positive("tau", tau)
         self.gain = _positive("gain", gain, upper=1.0)
         self.leash = _positive("leash", leash)
@@ -120,7 +121,7 @@ class DeadReckoningModel:
         try:
             return cls(sd["A"], sd["B"], sd["c"], **cfg)
         except (KeyError, TypeError, RuntimeError, ValueError) as err:
-            raise ValueError(f"checkpoint {str(path)!r} does not hold a dead-reckoning model: {err}") from err
+            raise ConfigError(f"checkpoint {str(path)!r} does not hold a dead-reckoning model: {err}") from err
 
     def __repr__(self) -> str:
         return (f"DeadReckoningModel(A={self.A.tolist()}, B={self.B.tolist()}, c={self.c.tolist()}, "
@@ -161,36 +162,36 @@ class GatedDeadReckoning(PositionDefense):
                  stop_radius: float = DEFAULT_STOP_RADIUS, **kwargs) -> None:
         super().__init__(**kwargs)
         if model is not None and not isinstance(model, DeadReckoningModel):
-            raise ValueError(f"model must be a DeadReckoningModel, got {type(model).__name__}")
+            raise ConfigError(f"model must be a DeadReckoningModel, got {type(model).__name__}")
         if (isinstance(stop_radius, bool) or not isinstance(stop_radius, (int, float))
                 or not math.isfinite(stop_radius) or stop_radius < 0):
-            raise ValueError(f"stop_radius must be a finite number >= 0 (m; 0 disables), got {stop_radius!r}")
+            raise ConfigError(f"stop_radius must be a finite number >= 0 (m; 0 disables), got {stop_radius!r}")
         self.model = DeadReckoningModel.kinematic(self.dt) if model is None else model
         self.max_speed = _positive("max_speed", max_speed)
         self.stop_radius = float(stop_radius)
 
     @classmethod
     def from_checkpoint(cls, path: str | os.PathLike, **kwargs) -> GatedDeadReckoning:
-        """Builds the defense from a checkpoint written by ``training/deployable_fit.py``."""
+        """Builds the defense from a checkpoint written by ``training/fit_deployable.py``."""
         return cls(DeadReckoningModel.load(path), **kwargs)
 
-    def _state_tail(self):
+    def state_shapes(self):
         return {"track": ((2,), torch.float64), "corr": ((2,), torch.float64), "vel": ((2,), None),
                 "anchored": ((), torch.bool), "pend": ((2,), torch.float64), "pend_on": ((), torch.bool)}
 
     def _velocity(self, inp: DefenseInput, last: torch.Tensor | None) -> torch.Tensor:
-        raw = inp.td.get(keys.OBS_VEL)
+        raw = inp.get(keys.OBS_VEL)
         ok = torch.isfinite(raw).all(-1) & (raw.abs() <= self.max_speed).all(-1)
         fallback = torch.zeros_like(raw) if last is None else last.to(raw.dtype)
         return torch.where(ok.unsqueeze(-1), raw, fallback)
 
-    def _initial_state(self, inp: DefenseInput, est):
+    def init_state(self, inp: DefenseInput, est):
         vel = self._velocity(inp, None)
         zeros = torch.zeros_like(est, dtype=torch.float64)
         return {"track": est.to(torch.float64), "corr": zeros, "vel": vel, "anchored": inp.valid.clone(),
                 "pend": zeros.clone(), "pend_on": torch.zeros_like(inp.valid)}
 
-    def _update(self, inp: DefenseInput, state):
+    def advance_state(self, inp: DefenseInput, state):
         m = self.model
         vel = self._velocity(inp, state["vel"])
         anchored = state["anchored"]

@@ -9,7 +9,7 @@ Defaults: F = I, B = [dt I | 0] (kinematics) until an SSR model is given
 (``KalmanDefense.from_ssr``). **Calibration, not a paper setting:** Q = 0.07 I,
 R = I, P0 = 0.01 I. With R = I (the variance of the N(0, I) attack per axis),
 Q ≈ 0.05–0.07 I reproduces the paper's KF correction error 0.417
-(notes/literature.md §3.2; on our simulator Q = 0.07 gives ≈0.40, see
+(docs/defenses.md; on our simulator Q = 0.07 gives ≈0.40, see
 docs/defenses.md); the principled Q (the sys-id residual covariance, ≈2e-4 I)
 would filter far more strongly.
 
@@ -30,6 +30,7 @@ from filterpy.kalman import KalmanFilter
 
 from torchrl_daecrit.defenses.base import DefenseInput, PositionDefense
 from torchrl_daecrit.defenses.ssr import SSRModel
+from torchrl_daecrit.errors import ConfigError
 
 __all__ = ["KalmanDefense", "DEFAULT_Q", "DEFAULT_R", "DEFAULT_P0"]
 
@@ -46,9 +47,9 @@ def _as_cov(value, name: str) -> torch.Tensor:
     if t.ndim == 0:
         t = t * torch.eye(2, dtype=torch.float64)
     if t.shape != (2, 2) or not torch.isfinite(t).all():
-        raise ValueError(f"{name} must be a finite scalar or a 2x2 matrix, got {value!r}")
+        raise ConfigError(f"{name} must be a finite scalar or a 2x2 matrix, got {value!r}")
     if not torch.allclose(t, t.T) or torch.linalg.eigvalsh(t).min() < 0:
-        raise ValueError(f"{name} must be symmetric positive semi-definite, got {t.tolist()}")
+        raise ConfigError(f"{name} must be symmetric positive semi-definite, got {t.tolist()}")
     return t
 
 
@@ -80,7 +81,7 @@ class KalmanDefense(PositionDefense):
         **kwargs,
     ) -> None:
         if backend not in ("torch", "filterpy"):
-            raise ValueError(f"backend must be 'torch' or 'filterpy', got {backend!r}")
+            raise ConfigError(f"backend must be 'torch' or 'filterpy', got {backend!r}")
         super().__init__(**kwargs)
         self.model = SSRModel.kinematic(self.dt) if model is None else model
         self.Q = _as_cov(Q, "Q")
@@ -104,14 +105,14 @@ class KalmanDefense(PositionDefense):
         """``[2, 3]`` control matrix for u = (v, 1): ``[B | c]``."""
         return torch.cat([self.model.B, self.model.c.unsqueeze(-1)], -1)
 
-    def _state_tail(self):
+    def state_shapes(self):
         return {"mean": ((2,), torch.float64), "cov": ((2, 2), torch.float64)}
 
-    def _initial_state(self, inp: DefenseInput, est):
+    def init_state(self, inp: DefenseInput, est):
         cov = self.P0.to(est.device).expand(*inp.mask.shape, 2, 2).clone()
         return {"mean": est.to(torch.float64), "cov": cov}
 
-    def _update(self, inp: DefenseInput, state):
+    def advance_state(self, inp: DefenseInput, state):
         if self.backend == "torch":
             mean, cov = self._torch_step(state["mean"], state["cov"], state["prev_vel"], inp.pos, inp.valid)
         else:

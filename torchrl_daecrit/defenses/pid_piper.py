@@ -1,6 +1,6 @@
 """PID-Piper: an LSTM feed-forward predictor with a CUSUM monitor [§VII-D; ref. 30 (Dash et al., DSN 2021)].
 
-Adaptation (notes/literature.md §3.3), per obstacle track inside one robot:
+Adaptation (docs/defenses.md, PID-Piper), per obstacle track inside one robot:
 
 * predictor: ``LSTM(input 4, hidden 5)`` + ``Linear(5, 2)`` over the last
   ``H = 10`` (p, v) pairs (positions from the defense's own output history,
@@ -24,6 +24,7 @@ from torch import nn
 
 from torchrl_daecrit.defenses.base import DefenseInput, PositionDefense
 from torchrl_daecrit.defenses.checkpoint import load_checkpoint, load_state_into, save_checkpoint
+from torchrl_daecrit.errors import ConfigError
 
 __all__ = ["PIDPiperDefense", "PIDPiperLSTM", "PID_PIPER_SCHEMA", "PID_PIPER_VERSION"]
 
@@ -43,7 +44,7 @@ class PIDPiperLSTM(nn.Module):
     def __init__(self, hidden: int = 5, history: int = 10, dt: float = 0.25) -> None:
         super().__init__()
         if int(hidden) < 1 or int(history) < 1 or not dt > 0:
-            raise ValueError(f"hidden and history must be >= 1 and dt > 0, got {hidden!r}, {history!r}, {dt!r}")
+            raise ConfigError(f"hidden and history must be >= 1 and dt > 0, got {hidden!r}, {history!r}, {dt!r}")
         self.hidden, self.history, self.dt = int(hidden), int(history), float(dt)
         self.lstm = nn.LSTM(input_size=4, hidden_size=self.hidden, batch_first=True)
         self.head = nn.Linear(self.hidden, 2)
@@ -73,7 +74,7 @@ class PIDPiperLSTM(nn.Module):
         try:
             model = cls(**payload["config"])
         except (TypeError, ValueError) as err:
-            raise ValueError(
+            raise ConfigError(
                 f"checkpoint {str(path)!r} has an invalid PID-Piper config {payload['config']!r}: {err}"
             ) from err
         load_state_into(model, payload["state_dict"], path)
@@ -99,9 +100,9 @@ class PIDPiperDefense(PositionDefense):
     def __init__(self, model: PIDPiperLSTM, *, tau: float = 1.0, drift: float | None = None,
                  release: float = 0.1, **kwargs) -> None:
         if not isinstance(model, PIDPiperLSTM):
-            raise ValueError(f"model must be a PIDPiperLSTM, got {type(model).__name__}")
+            raise ConfigError(f"model must be a PIDPiperLSTM, got {type(model).__name__}")
         if not tau > 0 or not release >= 0:
-            raise ValueError(f"tau must be > 0 and release >= 0, got tau={tau!r}, release={release!r}")
+            raise ConfigError(f"tau must be > 0 and release >= 0, got tau={tau!r}, release={release!r}")
         self.history = model.history
         super().__init__(**kwargs)
         self.model = model
@@ -109,19 +110,19 @@ class PIDPiperDefense(PositionDefense):
         self.tau = float(tau)
         self.drift = float(model.drift) if drift is None else float(drift)
         if not self.drift >= 0:
-            raise ValueError(f"drift must be >= 0, got {self.drift!r}")
+            raise ConfigError(f"drift must be >= 0, got {self.drift!r}")
         self.release = float(release)
 
     @classmethod
     def from_checkpoint(cls, path: str | os.PathLike, **kwargs) -> PIDPiperDefense:
         return cls(PIDPiperLSTM.load(path), **kwargs)
 
-    def _state_tail(self):
+    def state_shapes(self):
         H = self.history
         return {"hist_pos": ((H, 2), None), "hist_vel": ((H, 2), None),
                 "cusum": ((), None), "recovery": ((), torch.bool)}
 
-    def _initial_state(self, inp: DefenseInput, est):
+    def init_state(self, inp: DefenseInput, est):
         H = self.history
         return {
             "hist_pos": est.unsqueeze(-2).expand(*est.shape[:-1], H, 2).clone(),
@@ -130,7 +131,7 @@ class PIDPiperDefense(PositionDefense):
             "recovery": torch.zeros(inp.mask.shape, dtype=torch.bool, device=est.device),
         }
 
-    def _update(self, inp: DefenseInput, state):
+    def advance_state(self, inp: DefenseInput, state):
         dtype = next(self.model.parameters()).dtype
         with torch.no_grad():
             pred = self.model(state["hist_pos"].to(dtype), state["hist_vel"].to(dtype)).to(inp.pos.dtype)

@@ -18,6 +18,7 @@ from torchrl_daecrit.defenses.kalman import KalmanDefense
 from torchrl_daecrit.defenses.pid_piper import PIDPiperDefense
 from torchrl_daecrit.defenses.ssr import SSRDefense
 from torchrl_daecrit.resources import shipped_file
+from torchrl_daecrit.errors import ConfigError
 
 __all__ = ["DEFENSE_NAMES", "SHIPPED_CHECKPOINTS", "make_defense", "shipped_checkpoint"]
 
@@ -46,10 +47,10 @@ def make_defense(name: str, checkpoint: str | Path | None = _DEFAULT, **kwargs: 
             for the DAE, ``Q=0.05`` for the Kalman filter).
 
     Raises:
-        ValueError: unknown name (the message lists the valid ones).
+        ConfigError: unknown name (the message lists the valid ones).
     """
     if name not in DEFENSE_NAMES:
-        raise ValueError(f"unknown defense {name!r}; valid names: {', '.join(DEFENSE_NAMES)}")
+        raise ConfigError(f"unknown defense {name!r}; valid names: {', '.join(DEFENSE_NAMES)}")
     if checkpoint == _DEFAULT:
         checkpoint = shipped_checkpoint(name) if name in SHIPPED_CHECKPOINTS else None
     if name == "none":
@@ -65,7 +66,7 @@ def make_defense(name: str, checkpoint: str | Path | None = _DEFAULT, **kwargs: 
             return GatedDeadReckoning(**kwargs)
         return GatedDeadReckoning.from_checkpoint(checkpoint, **kwargs)
     if checkpoint is None:
-        raise ValueError(f"defense {name!r} is learned and needs a checkpoint file, got checkpoint=None")
+        raise ConfigError(f"defense {name!r} is learned and needs a checkpoint file, got checkpoint=None")
     if name == "dae":
         return DAEDefense.from_checkpoint(checkpoint, **kwargs)
     return PIDPiperDefense.from_checkpoint(checkpoint, **kwargs)

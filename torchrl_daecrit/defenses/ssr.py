@@ -1,6 +1,6 @@
 """SSR: a software sensor from system identification [§VII-D; ref. 29 (Choi et al., RAID 2020)].
 
-Adaptation (notes/literature.md §3.1), per obstacle track inside one robot:
+Adaptation (docs/defenses.md, SSR), per obstacle track inside one robot:
 
 * model: p_t = A p_{t-1} + B v_{t-1} + c, identified by least squares on clean
   ORCA data (numpy ``lstsq``; the paper used MATLAB's System Identification
@@ -23,6 +23,7 @@ import torch
 
 from torchrl_daecrit.defenses.base import DefenseInput, PositionDefense
 from torchrl_daecrit.defenses.checkpoint import load_checkpoint, save_checkpoint
+from torchrl_daecrit.errors import ConfigError
 
 __all__ = ["SSRDefense", "SSRModel", "SSR_SCHEMA", "SSR_VERSION"]
 
@@ -44,7 +45,7 @@ class SSRModel:
         self.c = torch.as_tensor(c, dtype=torch.float64).reshape(2).clone()
         for name, v in (("A", self.A), ("B", self.B), ("c", self.c)):
             if not torch.isfinite(v).all():
-                raise ValueError(f"SSRModel {name} must be finite, got {v.tolist()}")
+                raise ConfigError(f"SSRModel {name} must be finite, got {v.tolist()}")
 
     @classmethod
     def kinematic(cls, dt: float = 0.25) -> SSRModel:
@@ -60,7 +61,7 @@ class SSRModel:
         """
         p_prev, v_prev, p_next = (np.asarray(x, dtype=np.float64).reshape(-1, 2) for x in (p_prev, v_prev, p_next))
         if not (len(p_prev) == len(v_prev) == len(p_next)) or len(p_prev) < 5:
-            raise ValueError(
+            raise ConfigError(
                 f"SSRModel.fit needs >= 5 aligned samples, got {len(p_prev)}, {len(v_prev)}, {len(p_next)}"
             )
         X = np.concatenate([p_prev, v_prev, np.ones((len(p_prev), 1))], 1)
@@ -90,7 +91,7 @@ class SSRModel:
         try:
             return cls(sd["A"], sd["B"], sd["c"])
         except (KeyError, RuntimeError, ValueError) as err:
-            raise ValueError(f"checkpoint {str(path)!r} does not hold an SSR model (A, B, c): {err}") from err
+            raise ConfigError(f"checkpoint {str(path)!r} does not hold an SSR model (A, B, c): {err}") from err
 
     def __repr__(self) -> str:
         return f"SSRModel(A={self.A.tolist()}, B={self.B.tolist()}, c={self.c.tolist()})"
@@ -126,13 +127,13 @@ class SSRDefense(PositionDefense):
         **kwargs,
     ) -> None:
         if not threshold > 0:
-            raise ValueError(f"threshold must be > 0, got {threshold!r}")
+            raise ConfigError(f"threshold must be > 0, got {threshold!r}")
         if not 0 <= off_threshold < threshold:
-            raise ValueError(f"off_threshold must be in [0, threshold={threshold}), got {off_threshold!r}")
+            raise ConfigError(f"off_threshold must be in [0, threshold={threshold}), got {off_threshold!r}")
         if int(window) < 1:
-            raise ValueError(f"window must be >= 1, got {window!r}")
+            raise ConfigError(f"window must be >= 1, got {window!r}")
         if int(off_steps) < 1:
-            raise ValueError(f"off_steps must be >= 1, got {off_steps!r}")
+            raise ConfigError(f"off_steps must be >= 1, got {off_steps!r}")
         self.window = int(window)
         super().__init__(**kwargs)
         self.model = SSRModel.kinematic(self.dt) if model is None else model
@@ -144,10 +145,10 @@ class SSRDefense(PositionDefense):
     def from_checkpoint(cls, path: str | os.PathLike, **kwargs) -> SSRDefense:
         return cls(SSRModel.load(path), **kwargs)
 
-    def _state_tail(self):
+    def state_shapes(self):
         return {"residuals": ((self.window,), None), "recovery": ((), torch.bool), "safe": ((), torch.int64)}
 
-    def _initial_state(self, inp: DefenseInput, est):
+    def init_state(self, inp: DefenseInput, est):
         shape = inp.mask.shape
         return {
             "residuals": torch.zeros(*shape, self.window, dtype=est.dtype, device=est.device),
@@ -155,7 +156,7 @@ class SSRDefense(PositionDefense):
             "safe": torch.zeros(shape, dtype=torch.int64, device=est.device),
         }
 
-    def _update(self, inp: DefenseInput, state):
+    def advance_state(self, inp: DefenseInput, state):
         pred = self.model.predict(state["prev_est"], state["prev_vel"])
         err = torch.linalg.vector_norm(inp.pos - pred, dim=-1)
         err = torch.where(inp.valid, err, torch.zeros_like(err))  # a missing measurement adds no evidence
