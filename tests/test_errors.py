@@ -1,5 +1,5 @@
-"""User-facing error paths (issue 8): every bad flag, recipe key, config field and checkpoint
-gives ONE message naming the bad value (and the key / file), never a traceback; CLI exit code 2.
+"""User-facing error paths (docs/reliability.md Sec. 2): every bad flag, recipe key, config field and
+checkpoint gives ONE message naming the bad value (and the key / file), never a traceback; CLI exit code 2.
 Checkpoint loads are ``weights_only`` and all-or-nothing; writes are atomic.
 """
 from __future__ import annotations
@@ -57,6 +57,10 @@ CLI_ERRORS = [
     (["evaluate", "--planner", "sarl", "--checkpoint", "/nonexistent/sarl.pt"], "/nonexistent/sarl.pt"),
     (["evaluate", "--defense", "dae", "--defense-checkpoint", "/nonexistent/dae.pt"], "/nonexistent/dae.pt"),
     (["evaluate", "--json", "{tmp}"], "{tmp}"),  # a folder
+    (["evaluate", "--planner", "sarl", "--checkpoint", "{file}", "--json", "{file}"], "{file}"),  # its input weights
+    (["evaluate", "--planner", "crit_lstm", "--checkpoint", str(ROOT / "checkpoints" / "sarl.pt")], "'sarl' net"),
+    (["evaluate", "--attack-end", "99999999999999999999"], "99999999999999999999"),  # was an OverflowError
+    (["evaluate", "--attack", "slow_drift", "--defense", "maybe"], "'maybe'"),
     (["evaluate", "--unknown-flag"], "--unknown-flag"),
     # render
     (["render", "--case", "-1", "--out", "{tmp}/r.png"], "--case -1"),
@@ -191,6 +195,49 @@ def test_recipe_file_errors_name_the_key_or_file(tmp_path, text, needle):
     with pytest.raises(ValueError) as err:
         tcfg.load_recipe(bad)
     assert needle in str(err.value)
+
+
+# --------------------------------------------------------------------------- library user errors
+def _library_errors(tmp_path):
+    from torchrl_daecrit.envs.crowd import CrowdNavEnv
+    from torchrl_daecrit.envs.gym_adapter import CrowdNavGymEnv
+    from torchrl_daecrit.envs.scenarios import test_case
+    from torchrl_daecrit.evaluation.reproduce import ReproduceOptions, experiment_rows, reproduce
+    from torchrl_daecrit.evaluation.stats import ttest_from_stats
+    from torchrl_daecrit.reward import RewardConfig
+
+    opts = ReproduceOptions(out=tmp_path)
+    return {
+        "gym observation": (lambda: CrowdNavGymEnv(observation="pixels"), "'pixels'"),
+        "gym action_mode": (lambda: CrowdNavGymEnv(action_mode="velocity"), "'velocity'"),
+        "scenario": (lambda: test_case(0, 0, 0, scenario="maze"), "'maze'"),
+        "queue_cases": (lambda: CrowdNavEnv(obstacles=(1, 2)).queue_cases([test_case(0, 0, 0, (1, 2), num_robots=2)]),
+                        "2 robots"),
+        "reward form": (lambda: RewardConfig(form="sparse"), "'sparse'"),
+        "ttest n": (lambda: ttest_from_stats(0.5, 0.1, 1, 0.6, 0.1, 15), "n1=1"),
+        "reproduce sets": (lambda: ReproduceOptions(out=tmp_path, sets=0), "sets=0"),
+        "reproduce executor": (lambda: ReproduceOptions(out=tmp_path, executor="mpi"), "'mpi'"),
+        "reproduce ray_address": (lambda: ReproduceOptions(out=tmp_path, ray_address="auto"), "'auto'"),
+        "reproduce dae_history": (lambda: ReproduceOptions(out=tmp_path, dae_history="future"), "'future'"),
+        "experiment rows": (lambda: experiment_rows("table9", opts), "'table9'"),
+        "experiment": (lambda: reproduce("table9", opts), "'table9'"),
+    }
+
+
+LIBRARY_ERRORS = ["gym observation", "gym action_mode", "scenario", "queue_cases", "reward form", "ttest n",
+                  "reproduce sets", "reproduce executor", "reproduce ray_address", "reproduce dae_history",
+                  "experiment rows", "experiment"]
+
+
+@pytest.mark.parametrize("case", LIBRARY_ERRORS)
+def test_library_user_errors_are_config_errors(case, tmp_path):
+    """Bad user input to the library raises ConfigError (the CLI's one-line exit 2), not a plain ValueError."""
+    from torchrl_daecrit.errors import ConfigError
+
+    call, needle = _library_errors(tmp_path)[case]
+    with pytest.raises(ConfigError) as err:
+        call()
+    assert needle in str(err.value), str(err.value)
 
 
 # --------------------------------------------------------------------------- EvalConfig fields

@@ -17,6 +17,8 @@ from dataclasses import dataclass
 
 import torch
 
+from .errors import ConfigError
+
 __all__ = ["RewardConfig", "step_reward", "REWARD_FORMS"]
 
 REWARD_FORMS = ("paper", "crowdnav")
@@ -32,7 +34,7 @@ class RewardConfig:
 
     def __post_init__(self):
         if self.form not in REWARD_FORMS:
-            raise ValueError(f"reward form {self.form!r} is not one of {REWARD_FORMS}")
+            raise ConfigError(f"reward form {self.form!r} is not one of {REWARD_FORMS}")
 
 
 def step_reward(

@@ -246,9 +246,9 @@ class CrowdNavEnv(EnvBase):
         cases = list(cases)
         for c in cases:
             if c.num_robots != self.K:
-                raise ValueError(f"case has {c.num_robots} robots, env has num_robots={self.K}")
+                raise ConfigError(f"case has {c.num_robots} robots, env has num_robots={self.K}")
             if c.num_obstacles > self.M:
-                raise ValueError(f"case has {c.num_obstacles} obstacles, more than n_max={self.M}")
+                raise ConfigError(f"case has {c.num_obstacles} obstacles, more than n_max={self.M}")
         self._queue.extend(cases)
 
     def clear_queue(self) -> None:

@@ -33,13 +33,13 @@ class CrowdNavGymEnv(gymnasium.Env):
 
     def __init__(self, observation: str = "dict", **env_kwargs):
         if observation not in OBSERVATION_FORMS:
-            raise ValueError(f"unknown observation form {observation!r}; valid: {', '.join(OBSERVATION_FORMS)}")
+            raise ConfigError(f"unknown observation form {observation!r}; valid: {', '.join(OBSERVATION_FORMS)}")
         batch = _as_batch(env_kwargs.pop("batch_size", 1))
         if env_kwargs.get("num_robots", 1) != 1 or batch != 1:
             raise ConfigError("the gymnasium adapter is single-env, single-robot (batch_size=1, num_robots=1)")
         env_kwargs.setdefault("action_mode", "discrete")
         if env_kwargs["action_mode"] != "discrete":
-            raise ValueError(f"the gymnasium adapter uses Discrete actions, got action_mode={env_kwargs['action_mode']!r}")
+            raise ConfigError(f"the gymnasium adapter uses Discrete actions, got action_mode={env_kwargs['action_mode']!r}")
         self._env = CrowdNavEnv(batch_size=1, **env_kwargs)
         self._form = observation
         n = self._env.N

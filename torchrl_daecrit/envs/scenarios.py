@@ -9,7 +9,7 @@ a pure function of its seed:
   ``[seed, TRAIN_DOMAIN, e]``, so test and training streams never coincide;
 * **CrowdNav's generator** (``case_mode="crowdnav"``): case ``i`` seeds numpy's
   legacy global generator with ``1000 + i`` and draws in CrowdNav's order
-  (notes/crowdnav-equivalence.md), which reproduces CrowdNav's test cases exactly.
+  (docs/crowdnav-equivalence.md), which reproduces CrowdNav's test cases exactly.
 
 Rules (CrowdNav ``generate_circle_crossing_human`` / ``generate_square_crossing_human``):
 the robot starts at (0, -4) with goal (0, 4); obstacles are placed one after the
@@ -23,6 +23,8 @@ from dataclasses import dataclass
 from typing import Callable
 
 import numpy as np
+
+from ..errors import ConfigError
 
 __all__ = [
     "Scenario",
@@ -72,7 +74,7 @@ class Scenario:
 
 def _check_name(scenario: str) -> None:
     if scenario not in SCENARIOS:
-        raise ValueError(f"unknown scenario {scenario!r}; valid: {', '.join(SCENARIOS)}")
+        raise ConfigError(f"unknown scenario {scenario!r}; valid: {', '.join(SCENARIOS)}")
 
 
 def _place_agents(

@@ -36,6 +36,7 @@ from pathlib import Path
 from .. import __version__
 from .config import DAE_HISTORIES, EvalConfig
 from ..checkpoint_io import atomic_write_json
+from ..errors import ConfigError
 from ..provenance import git_commit
 from .executors import file_sha256, make_cell, pending_cells, run_cells
 from .planners import CHECKPOINT_DIR
@@ -124,18 +125,18 @@ class ReproduceOptions:
             self.defense_dir = DEFENSE_DIR
         self.defense_dir = Path(self.defense_dir)
         if self.dae_history not in DAE_HISTORIES:
-            raise ValueError(f"dae_history={self.dae_history!r} is not allowed; valid: {', '.join(DAE_HISTORIES)}")
+            raise ConfigError(f"dae_history={self.dae_history!r} is not allowed; valid: {', '.join(DAE_HISTORIES)}")
         from .executors import EXECUTORS
 
         if self.executor not in EXECUTORS:
-            raise ValueError(f"executor={self.executor!r} is not allowed; valid: {', '.join(EXECUTORS)}")
+            raise ConfigError(f"executor={self.executor!r} is not allowed; valid: {', '.join(EXECUTORS)}")
         if self.ray_address is not None and self.executor != "ray":
-            raise ValueError(f"ray_address={self.ray_address!r} needs executor 'ray', not {self.executor!r}")
+            raise ConfigError(f"ray_address={self.ray_address!r} needs executor 'ray', not {self.executor!r}")
         for name in ("sets", "cases", "seed", "workers", "max_retries"):
             v = getattr(self, name)
             low = 0 if name in ("seed", "max_retries") else 1
             if v is not None and (not isinstance(v, int) or isinstance(v, bool) or v < low):
-                raise ValueError(f"{name}={v!r} must be an integer >= {low}")
+                raise ConfigError(f"{name}={v!r} must be an integer >= {low}")
 
     def sizes(self, name: str) -> tuple[int, int]:
         sets, cases = (QUICK_SIZES if self.quick else FULL_SIZES)[name]
@@ -169,7 +170,7 @@ def experiment_rows(name: str, opts: ReproduceOptions) -> list[dict]:
     ``config`` holds :class:`EvalConfig` keyword arguments (sizes and seed included).
     """
     if name not in BUILDERS and name != "fig6":
-        raise ValueError(f"{name!r} has no rows; valid: {', '.join([*BUILDERS, 'fig6'])}")
+        raise ConfigError(f"{name!r} has no rows; valid: {', '.join([*BUILDERS, 'fig6'])}")
     sets, cases = opts.sizes(name)
     common = {"sets": sets, "cases": cases, "seed": opts.seed}
     rows = []
@@ -425,7 +426,7 @@ def reproduce(names: list[str] | tuple[str, ...] | str, opts: ReproduceOptions) 
         names = ALL_ORDER if names == "all" else (names,)
     for n in names:
         if n not in EXPERIMENTS:
-            raise ValueError(f"unknown experiment {n!r}; valid: {', '.join(EXPERIMENTS)}, all")
+            raise ConfigError(f"unknown experiment {n!r}; valid: {', '.join(EXPERIMENTS)}, all")
     missing, runnable = [], []
     for n in names:
         try:
@@ -446,4 +447,3 @@ def reproduce(names: list[str] | tuple[str, ...] | str, opts: ReproduceOptions) 
         err.done = done  # type: ignore[attr-defined]
         raise err
     return done
-

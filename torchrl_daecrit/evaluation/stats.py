@@ -15,6 +15,8 @@ from typing import Sequence
 import numpy as np
 from scipy import stats as st
 
+from ..errors import ConfigError
+
 __all__ = ["ttest", "ttest_from_stats"]
 
 
@@ -70,7 +72,7 @@ def ttest_from_stats(mean1: float, sd1: float, n1: int, mean2: float, sd2: float
     """
     for name, n in (("n1", n1), ("n2", n2)):
         if not isinstance(n, int) or n < 2:
-            raise ValueError(f"{name}={n!r} must be an integer >= 2")
+            raise ConfigError(f"{name}={n!r} must be an integer >= 2")
     out = {"n": [n1, n2]}
     with np.errstate(all="ignore"):
         for name, equal in (("student", True), ("welch", False)):
