@@ -1,7 +1,8 @@
 """Measure the attack strength of Table II's six attacks on seeded circle-crossing cases.
 
 Attack strength = mean ||p_received - p_true|| over the attacked entries (paper
-Sec. VII-C). Each attack (Table II parameters) runs on the same cases: ``--cases``
+Sec. VII-C), accumulated by ``torchrl_daecrit.evaluation.metrics.ErrorMeter`` (the
+metric of ``daecrit evaluate``); the env is ``evaluation.stack.make_stack``'s. Each attack (Table II parameters) runs on the same cases: ``--cases``
 test cases with 1..15 ORCA obstacles, the robot driven by ``OrcaPolicy``
 (straight-to-goal velocities if it is missing). By default the policy sees the
 true positions (``--robot-view true``), so every attack is measured on the same
@@ -10,7 +11,7 @@ episodes, as for a robot that the attack does not derail (the paper's DAE rows);
 observation the robot decides on (t = 0 .. terminal - 1) counts; also reported:
 the mean over all real entries and the mean true distance from the origin of the
 attacked entries (the zero attack's strength, which the percentage and rotation
-strengths scale with; notes/literature.md Sec. 4.3).
+strengths scale with; docs/attacks.md).
 
 Usage::
 
@@ -24,12 +25,12 @@ import sys
 import time
 
 import torch
-from torchrl.envs import TransformedEnv
 from torchrl.envs.utils import step_mdp
 
 from torchrl_daecrit import keys as K
-from torchrl_daecrit.attacks import attack_strength, make_attack
 from torchrl_daecrit.envs import CrowdNavEnv, test_case
+from torchrl_daecrit.evaluation.metrics import ErrorMeter
+from torchrl_daecrit.evaluation.stack import make_stack
 
 try:
     from torchrl_daecrit.envs import OrcaPolicy
@@ -61,26 +62,19 @@ def straight_to_goal(td):
 
 def run_attack(name, scale, options, cases, batch, seed, robot_view) -> dict:
     policy = OrcaPolicy() if OrcaPolicy is not None else straight_to_goal
-    tot = dict(s=0.0, c=0, s_all=0.0, c_all=0, norm=0.0, steps=0, episodes=0)
-    opts = dict(options)
-    targets = opts.pop("targets", "all")
+    meter = ErrorMeter()
+    tot = dict(norm=0.0, steps=0, episodes=0)
+    opts = {"scale": scale, "targets": "all", **options}
     for lo in range(0, len(cases), batch):
         chunk = cases[lo : lo + batch]
         base = CrowdNavEnv(batch_size=len(chunk), obstacles=(1, 15), action_mode="velocity", seed=seed)
         base.queue_cases(chunk)
-        env = TransformedEnv(base, make_attack(name, scale, targets=targets, seed=seed + lo, **opts))
+        env = make_stack(base, attack=name, attack_options=opts, seed=seed + lo)
         td = env.reset()
         alive = torch.ones(len(chunk), dtype=torch.bool)
         while alive.any():
-            rows = alive.view(-1, 1)
-            m = td[K.OBS_MASK] & rows
-            am = td[K.ATTACK_MASK] & rows
-            s, c = attack_strength(td, mask=am)
-            s_all, c_all = attack_strength(td, mask=m)
-            tot["s"] += float(s)
-            tot["c"] += int(c)
-            tot["s_all"] += float(s_all)
-            tot["c_all"] += int(c_all)
+            meter.update(td, alive)
+            am = td[K.ATTACK_MASK] & alive.view(-1, 1)
             tot["norm"] += float(torch.linalg.vector_norm(td[K.TRUE_POS].double(), dim=-1)[am].sum())
             tot["steps"] += int(alive.sum())
             view = td
@@ -90,13 +84,14 @@ def run_attack(name, scale, options, cases, batch, seed, robot_view) -> dict:
             td = step_mdp(env.step(td))
             alive = alive & ~td[K.DONE].view(-1)
         tot["episodes"] += len(chunk)
+    res, n_att, n_all = meter.result(), meter.count("attack_strength"), meter.count("attack_strength_all")
     return {
-        "strength": tot["s"] / max(tot["c"], 1),
-        "strength_over_all_real_entries": tot["s_all"] / max(tot["c_all"], 1),
-        "attacked_entries": tot["c"],
-        "real_entries": tot["c_all"],
-        "attacked_fraction": tot["c"] / max(tot["c_all"], 1),
-        "mean_true_norm_of_attacked": tot["norm"] / max(tot["c"], 1),
+        "strength": res["attack_strength"] or 0.0,
+        "strength_over_all_real_entries": res["attack_strength_all"] or 0.0,
+        "attacked_entries": n_att,
+        "real_entries": n_all,
+        "attacked_fraction": n_att / max(n_all, 1),
+        "mean_true_norm_of_attacked": tot["norm"] / max(n_att, 1),
         "decision_steps": tot["steps"],
         "episodes": tot["episodes"],
     }
