@@ -1,5 +1,5 @@
 # Crit-LSTM in about a quarter of an hour on 2 CPU cores.
-# Deviations from Algorithm 1, each from notes/training-calibration.md:
+# Deviations from Algorithm 1, each measured in a batched prototype (docs/design.md §8):
 #   rl.batches_per_episode 10 (paper 100): updates dominate the cost at the paper's ratio;
 #   rl.store_timeouts true (paper: dropped): keeps the value of dithering honest, shortens the dip;
 #   rl.episodes 8000 (paper 30000), imitation 1000 episodes x 15 epochs (CrowdNav 3000 x 50).

@@ -1,4 +1,4 @@
-"""Decision time of the one-step-lookahead planner per robot step (issue 4).
+"""Decision time of the one-step-lookahead planner per robot step (docs/benchmarks.md).
 
 Times ``LookaheadPolicy`` (81 actions, one batched value-net forward) on seeded
 synthetic circle-crossing-like scenes for each value net, batch size B and

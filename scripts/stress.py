@@ -1,4 +1,4 @@
-"""Seeded stress run of the hostile-input harness (issue 8); writes the counts as JSON.
+"""Seeded stress run of the hostile-input harness; writes the counts as JSON.
 
 Runs (1) the full grid every attack x every defense x every hostile position value
 (velocities, planner, obstacle count, layout and schedule drawn from a seeded

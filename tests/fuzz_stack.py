@@ -1,4 +1,4 @@
-"""Hostile-input harness shared by ``tests/test_fuzz.py`` and ``scripts/stress.py`` (issue 8).
+"""Hostile-input harness shared by ``tests/test_fuzz.py`` and ``scripts/stress.py``.
 
 The full deployment stack is built as in evaluation -- ``CrowdNavEnv -> attack ->
 defense -> planner`` -- with two test-only transforms added to the ``Compose``:

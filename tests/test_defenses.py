@@ -1,4 +1,4 @@
-"""Tests of the position defenses (torchrl_daecrit.defenses, issue 6) and their fits (issue 5, item 1)."""
+"""Tests of the position defenses (torchrl_daecrit.defenses; Sec. V, VII-D) and their fits."""
 from __future__ import annotations
 
 import math

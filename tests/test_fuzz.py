@@ -1,4 +1,4 @@
-"""Fuzz suite (issue 8): hostile received observations through env -> attacks -> defenses -> planner.
+"""Fuzz suite: hostile received observations through env -> attacks -> defenses -> planner.
 
 Every input runs the whole stack through TorchRL's ``reset`` / ``step_and_maybe_reset``
 (``tests/fuzz_stack.py``) and asserts: no exception, every action valid, every

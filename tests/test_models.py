@@ -1,4 +1,4 @@
-"""Value networks and obstacle orderings (issue 4; DESIGN.md Sec. 4-5)."""
+"""Value networks and obstacle orderings (docs/design.md §4-5; docs/planner.md)."""
 from __future__ import annotations
 
 import math
@@ -274,7 +274,7 @@ def test_sarl_matches_crowdnav_formula():
 )
 def test_registry_sizes_match_crowdnav(name, params):
     module = make_value_net(name)
-    assert sum(p.numel() for p in module.parameters()) == params  # CrowdNav's counts (crowdnav-anchor 1.6)
+    assert sum(p.numel() for p in module.parameters()) == params  # CrowdNav's parameter counts (docs/planner.md)
     self_state, rows = _random_rows((2, 3), 4, seed=9)
     td = TensorDict(
         {K.SELF_STATE: self_state, K.JOINT_STATE: rows, K.OBS_MASK: torch.ones(2, 3, 4, dtype=torch.bool)},

@@ -1,4 +1,4 @@
-"""One-step lookahead planner and epsilon-greedy exploration (issue 4; DESIGN.md Sec. 4)."""
+"""One-step lookahead planner and epsilon-greedy exploration (Sec. VI, Eq. 10-11; docs/design.md §4)."""
 from __future__ import annotations
 
 import math

@@ -1,4 +1,4 @@
-"""Evaluation protocol, cells/executors, statistics, paper tables and `daecrit reproduce` (issue 7).
+"""Evaluation protocol, cells/executors, statistics, paper tables and `daecrit reproduce` (Sec. VII-B..E).
 
 A tiny planner is trained once per session (recipes/tiny.yaml, seconds) and
 copied to ``crit_lstm.pt`` / ``dae_crit_lstm.pt`` of a temporary checkpoint
