@@ -1,0 +1,198 @@
+"""The torch ORCA backend (envs/orca_torch.py) against pyrvo (the RVO2 C++ library)."""
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pyrvo
+import pytest
+import torch
+
+from test_env import CROWDNAV_REFERENCE, outcomes, run_orca
+from torchrl_daecrit.envs import CrowdNavEnv, OrcaPolicy, crowdnav_case
+from torchrl_daecrit.envs.orca import ObstacleOrca
+from torchrl_daecrit.envs.orca_torch import orca_new_velocity, orca_step
+from torchrl_daecrit.errors import ConfigError
+
+KW = dict(neighbor_dist=10.0, max_neighbors=10, time_horizon=5.0, time_step=0.25)
+
+
+def _f32(a) -> np.ndarray:
+    """Float32-representable float64 values: pyrvo stores float32, so both see the same input."""
+    return np.asarray(a, dtype=np.float32).astype(np.float64)
+
+
+def random_scenes(seed: int, S: int = 600, A: int = 16):
+    """Seeded scenes of 2..16 agents, from spread out to overlapping (box half-width 0.5..8 m)."""
+    rng = np.random.default_rng(seed)
+    P, V, PR = (np.zeros((S, A, 2)) for _ in range(3))
+    R, MS = np.ones((S, A)), np.ones((S, A))
+    M = np.zeros((S, A), dtype=bool)
+    for s in range(S):
+        n = int(rng.integers(2, A + 1))
+        box = rng.choice([0.5, 1.0, 2.0, 4.0, 8.0])
+        P[s, :n] = _f32(rng.uniform(-box, box, (n, 2)))
+        V[s, :n] = _f32(rng.uniform(-1, 1, (n, 2)))
+        PR[s, :n] = _f32(rng.uniform(-1.3, 1.3, (n, 2)))
+        R[s, :n] = _f32(rng.choice([0.31, 0.5], n) if rng.random() < 0.3 else np.full(n, 0.31))
+        MS[s, :n] = _f32(np.where(rng.random(n) < 0.2, 1.5, 1.0))
+        M[s, :n] = True
+    return P, V, PR, R, MS, M
+
+
+def pyrvo_step(P, V, PR, R, MS, M):
+    """One ``do_step`` of one pyrvo simulator per scene: new velocities and positions."""
+    vel, pos = np.zeros_like(P), np.zeros_like(P)
+    for s in range(P.shape[0]):
+        n = int(M[s].sum())
+        sim = pyrvo.RVOSimulator(0.25, 10.0, 10, 5.0, 5.0, 0.31, 1.0)
+        for i in range(n):
+            sim.add_agent(tuple(P[s, i]), 10.0, 10, 5.0, 5.0, float(R[s, i]), float(MS[s, i]), tuple(V[s, i]))
+            sim.set_agent_pref_velocity(i, tuple(PR[s, i]))
+        sim.do_step()
+        for i in range(n):
+            v, p = sim.get_agent_velocity(i), sim.get_agent_position(i)
+            vel[s, i], pos[s, i] = (v.x, v.y), (p.x, p.y)
+    return vel, pos
+
+
+@pytest.fixture(scope="module")
+def scenes():
+    sc = random_scenes(0)
+    return sc, pyrvo_step(*sc)
+
+
+def test_scenes_cover_collision_and_linear_program_3(scenes):
+    (P, V, PR, R, MS, M), _ = scenes
+    t = [torch.from_numpy(a) for a in (P, V, PR, R, MS, M)]
+    _, info = orca_new_velocity(*t, **KW, return_info=True)
+    m = torch.from_numpy(M)
+    assert int(info.collision[m].sum()) > 1000  # overlapping neighbours: the invTimeStep branch
+    assert int(info.lp3[m].sum()) > 1000  # linearProgram2 infeasible: linearProgram3
+    assert int((~info.lp3 & ~info.collision & m).sum()) > 1000  # plain ORCA
+    assert int((info.num_lines[m] == 10).sum()) > 100  # max_neighbors truncation
+
+
+def test_float32_reproduces_rvo2_bit_for_bit(scenes):
+    """In RVO2's own precision (float32) the same expression order gives pyrvo's numbers.
+
+    This pins the algorithm (neighbour order, every half-plane branch, linearProgram1/2/3):
+    99% of agent-steps are bit-identical and the rest differ by float32 rounding.
+    """
+    (P, V, PR, R, MS, M), (ref, _) = scenes
+    t = [torch.from_numpy(a).float() for a in (P, V, PR, R, MS)]
+    got = orca_new_velocity(*t, torch.from_numpy(M), **KW).double().numpy()
+    err = np.abs(got - ref).max(-1)[M]
+    assert (err == 0).mean() > 0.98, (err == 0).mean()
+    assert err.max() < 1e-4, err.max()
+
+
+def test_float64_agrees_with_rvo2(scenes):
+    """float64 (the env's backend) vs RVO2's float32: within 1e-6 m/s except where RVO2's own
+    float32 rounding is amplified (nearly parallel half-planes in linearProgram3)."""
+    (P, V, PR, R, MS, M), (ref, ref_pos) = scenes
+    t = [torch.from_numpy(a) for a in (P, V, PR, R, MS, M)]
+    new_vel, info = orca_new_velocity(*t, **KW, return_info=True)
+    err = np.abs(new_vel.numpy() - ref).max(-1)[M]
+    lp3 = info.lp3.numpy()[M]
+    assert (err <= 1e-6).mean() > 0.94, (err <= 1e-6).mean()
+    assert (err[~lp3] <= 1e-6).mean() > 0.998 and err[~lp3].max() < 1e-4
+    # doStep: all new velocities first, then position += velocity * timeStep.
+    pos, vel = orca_step(*t, **KW)
+    assert torch.equal(vel[t[5]], new_vel[t[5]])
+    ok = err <= 1e-6
+    np.testing.assert_allclose(pos.numpy()[M][ok], ref_pos[M][ok], atol=1e-6)
+
+
+def _tie_scene(order):
+    """Agent 0 at the origin, 8 agents at exactly 5 m (integer coordinates: exact ties), in ``order``."""
+    ring = np.array([[5, 0], [3, 4], [0, 5], [-4, 3], [-5, 0], [-3, -4], [0, -5], [4, -3]], dtype=np.float64)[order]
+    vel = np.array([[-0.5, 0.1], [-0.3, -0.6], [0.2, -0.9], [0.8, -0.3], [0.7, 0.2], [0.3, 0.7], [0.0, 0.9], [-0.6, 0.4]])[order]
+    P = np.concatenate([[[0.0, 0.0]], ring])[None]
+    V = np.concatenate([[[0.4, 0.3]], vel])[None]
+    PR = np.zeros_like(P)
+    PR[0, 0] = (1.0, 0.0)
+    return P, V, PR
+
+
+def test_neighbours_ties_keep_insertion_order():
+    """max_neighbors 3 among 8 equidistant agents: RVO2 keeps the first 3 in agent order."""
+    P, V, PR = _tie_scene(np.arange(8))
+    kw = dict(KW, max_neighbors=3)
+    R, MS, M = np.full((1, 9), 0.31), np.ones((1, 9)), np.ones((1, 9), dtype=bool)
+    sim = pyrvo.RVOSimulator(0.25, 10.0, 3, 5.0, 5.0, 0.31, 1.0)
+    for i in range(9):
+        sim.add_agent(tuple(P[0, i]), 10.0, 3, 5.0, 5.0, 0.31, 1.0, tuple(V[0, i]))
+    sim.set_agent_pref_velocity(0, (1.0, 0.0))
+    sim.do_step()
+    assert [sim.get_agent_agent_neighbor(0, j) for j in range(3)] == [1, 2, 3]
+    v = sim.get_agent_velocity(0)
+    t = lambda *a: [torch.from_numpy(x) for x in a]  # noqa: E731
+    got = orca_new_velocity(*t(P, V, PR, R, MS, M), **kw)[0, 0].numpy()
+    np.testing.assert_allclose(got, (v.x, v.y), atol=1e-6)
+    # The same agents listed in reverse keep the other 3: a different velocity.
+    rev = orca_new_velocity(*t(*_tie_scene(np.arange(8)[::-1].copy()), R, MS, M), **kw)[0, 0].numpy()
+    assert np.abs(rev - got).max() > 1e-3
+
+
+def test_padding_slots_are_ignored():
+    P, V, PR = _tie_scene(np.arange(8))
+    R, MS, M = np.full((1, 9), 0.31), np.ones((1, 9)), np.ones((1, 9), dtype=bool)
+    t = lambda *a: [torch.from_numpy(x) for x in a]  # noqa: E731
+    ref = orca_new_velocity(*t(P, V, PR, R, MS, M), **KW)
+    # A padding slot (garbage state) inserted after agent 2 changes nothing.
+    ins = lambda a, val: np.insert(a, 3, val, axis=1)  # noqa: E731
+    M2 = ins(M, False)
+    out = orca_new_velocity(*t(ins(P, [0.1, 0.0]), ins(V, [9.0, 9.0]), ins(PR, 0.0), ins(R, 3.0), ins(MS, 1.0), M2), **KW)
+    assert torch.equal(out[:, M2[0]], ref) and torch.equal(out[0, 3], torch.zeros(2, dtype=torch.float64))
+
+
+def test_env_rollout_matches_pyrvo_then_diverges_only_by_rounding():
+    """The torch backend's env trajectory stays within float32 rounding of pyrvo's early on."""
+    envs = {b: CrowdNavEnv(batch_size=8, obstacles=5, seed=3, orca_backend=b) for b in ("pyrvo", "torch")}
+    actions = torch.randint(0, 81, (10, 8), generator=torch.Generator().manual_seed(0))
+    tds = {}
+    for b, env in envs.items():
+        td = env.reset()
+        for k in range(10):
+            td = env.step(td.set("action", actions[k]))["next"]
+        tds[b] = env.true_state()["obstacle_pos"]
+    assert (tds["torch"] - tds["pyrvo"]).abs().max() < 1e-4
+
+
+def test_crowdnav_equivalence_all_500_cases_torch_backend():
+    """CrowdNav's 500 five-obstacle test cases: identical outcomes with torch ORCA for the
+    obstacles and for the ORCA robot (docs/env.md)."""
+    ref = json.loads(CROWDNAV_REFERENCE.read_text())
+    n = ref["cases"]
+    env = CrowdNavEnv(batch_size=n, obstacles=5, action_mode="velocity", case_mode="crowdnav", orca_backend="torch")
+    env.queue_cases([crowdnav_case(i, 5) for i in range(n)])
+    got = outcomes(run_orca(env, OrcaPolicy(orca_backend="torch")))
+    assert sum(a == b for a, b in zip(got, ref["outcomes"])) == n == 500
+
+
+def test_orca_policy_torch_matches_pyrvo():
+    env = CrowdNavEnv(batch_size=64, obstacles=(0, 10), action_mode="velocity", seed=1)
+    td = env.reset()
+    a = OrcaPolicy(safety_space=0.05)(td.clone())["action"]
+    b = OrcaPolicy(safety_space=0.05, orca_backend="torch")(td.clone())["action"]
+    assert (a - b).abs().max() < 1e-5
+
+
+def test_visible_robots_torch_backend():
+    env = CrowdNavEnv(batch_size=4, obstacles=5, num_robots=2, robot_visible=True, seed=0, orca_backend="torch")
+    ref = CrowdNavEnv(batch_size=4, obstacles=5, num_robots=2, robot_visible=True, seed=0)
+    act = torch.randint(0, 81, (4, 2), generator=torch.Generator().manual_seed(0))
+    for e in (env, ref):
+        e.step(e.reset().set("action", act))
+    assert (env.true_state()["obstacle_pos"] - ref.true_state()["obstacle_pos"]).abs().max() < 1e-5
+
+
+@pytest.mark.parametrize("bad", ["rvo2", "", None, 1])
+def test_bad_orca_backend(bad):
+    with pytest.raises(ConfigError, match="orca_backend"):
+        CrowdNavEnv(orca_backend=bad)
+    with pytest.raises(ConfigError, match="orca_backend"):
+        OrcaPolicy(orca_backend=bad)
+    with pytest.raises(ConfigError, match="orca_backend"):
+        ObstacleOrca(1, 0.25, backend=bad)
