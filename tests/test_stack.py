@@ -174,3 +174,55 @@ def test_deployable_sweep_spec_is_the_eval_deployable_grid():
     for r in rows:
         want = mod.cell_config(base, "deployable", r["labels"]["attack"])
         assert dataclasses.asdict(EvalConfig(**r["config"])) == dataclasses.asdict(want), r["id"]
+
+
+# --------------------------------------------------------------------------- --attack-option / --defense-option
+def test_parse_options_yaml_values_and_errors():
+    from torchrl_daecrit.evaluation.config import parse_options
+
+    assert parse_options(["copy_velocity=true", "rate=0.02", "name=a=b"]) == {
+        "copy_velocity": True, "rate": 0.02, "name": "a=b"}
+    assert parse_options(None) == {}
+    for bad, match in (["rate"], "KEY=VALUE"), (["=1"], "KEY=VALUE"), (["a=1", "a=2"], "second time"), \
+            (["a=[1"], "not valid YAML"):
+        with pytest.raises(ConfigError, match=match):
+            parse_options(bad, "--defense-option")
+
+
+def test_evaluate_cli_passes_the_options(tmp_path):
+    import json
+
+    from torchrl_daecrit.cli import main
+
+    out = tmp_path / "r.json"
+    rc = main(["evaluate", "--planner", "orca", "--attack", "physical_removal", "--attack-option", "copy_velocity=true",
+               "--defense", "kalman", "--defense-option", "Q=0.05", "--cases", "2", "--obstacles", "2",
+               "--quiet", "--json", str(out)])
+    cfg = json.loads(out.read_text())["config"]
+    assert rc == 0 and cfg["attack_options"] == {"copy_velocity": True} and cfg["defense_options"] == {"Q": 0.05}
+    assert main(["evaluate", "--attack", "biased", "--attack-option", "colour=red", "--cases", "1", "--quiet"]) == 2
+
+
+# --------------------------------------------------------------------------- evaluation/metrics.py
+def test_error_meter_sums_counts_and_leaves_out_non_finite():
+    from tensordict import TensorDict
+
+    from torchrl_daecrit.evaluation.metrics import ErrorMeter
+
+    truth = torch.zeros(2, 3, 2)
+    obs = torch.tensor([[[3.0, 4.0], [1.0, 0.0], [9.0, 9.0]], [[0.0, 2.0], [float("nan"), 0.0], [0.0, 0.0]]])
+    received = obs + torch.tensor([1.0, 0.0])
+    td = TensorDict({K.TRUE_POS: truth, K.OBS_POS: obs, K.RECEIVED_POS: received,
+                     K.OBS_MASK: torch.tensor([[True, True, False], [True, True, True]]),
+                     K.ATTACK_MASK: torch.tensor([[True, False, False], [True, True, False]])}, batch_size=[2])
+    meter = ErrorMeter()
+    meter.update(td)
+    meter.update(td, active=torch.tensor([True, False]))  # row 1 finished: left out
+    r = meter.result()
+    # attacked: row0 slot0 (5) twice, row1 slot0 (2), row1 slot1 NaN left out
+    assert meter.count("correction_error") == 3 and r["correction_error"] == pytest.approx(12 / 3)
+    # all real: row0 {5, 1} twice, row1 {2, 0}
+    assert meter.count("correction_error_all") == 6 and r["correction_error_all"] == pytest.approx(14 / 6)
+    s0, s1 = (4**2 + 4**2) ** 0.5, (1 + 4) ** 0.5  # |p~ - p| of row0 slot0 and row1 slot0
+    assert r["attack_strength"] == pytest.approx((2 * s0 + s1) / 3)
+    assert ErrorMeter().result()["attack_strength"] is None

@@ -11,7 +11,8 @@ from ..envs.crowd import MAX_OBSTACLES
 from ..envs.scenarios import CASE_MODES, SCENARIOS
 from ..errors import ConfigError
 
-__all__ = ["EvalConfig", "PLANNERS", "DAE_HISTORIES", "SCENE_CAPACITY", "check_scene_capacity", "parse_obstacle_range"]
+__all__ = ["EvalConfig", "PLANNERS", "DAE_HISTORIES", "SCENE_CAPACITY", "check_scene_capacity", "parse_obstacle_range",
+           "parse_options"]
 
 PLANNERS = ("orca", "crit_lstm", "lstm_rl", "sarl", "cadrl")
 DAE_HISTORIES = ("oracle", "recursive", "received")
@@ -58,6 +59,29 @@ def parse_obstacle_range(text: str | tuple[int, int] | list[int]) -> tuple[int, 
     if not (0 <= lo <= hi <= MAX_OBSTACLES):
         raise ConfigError(f"obstacles {lo}-{hi} invalid: need 0 <= LO <= HI <= {MAX_OBSTACLES}")
     return int(lo), int(hi)
+
+
+def parse_options(pairs: list[str] | None, flag: str = "--attack-option") -> dict:
+    """``["copy_velocity=true", "rate=0.02"]`` -> ``{"copy_velocity": True, "rate": 0.02}`` (values YAML-parsed).
+
+    ConfigError naming ``flag`` and the pair for a pair without ``=``, an empty key,
+    an unparsable value or a key given twice.
+    """
+    import yaml
+
+    out: dict = {}
+    for pair in pairs or []:
+        key, sep, text = str(pair).partition("=")
+        key = key.strip()
+        if not sep or not key:
+            raise ConfigError(f"{flag} {pair!r} must be KEY=VALUE (e.g. copy_velocity=true)")
+        if key in out:
+            raise ConfigError(f"{flag} {pair!r} sets {key!r} a second time")
+        try:
+            out[key] = yaml.safe_load(text) if text.strip() else None
+        except yaml.YAMLError:
+            raise ConfigError(f"{flag} {pair!r}: the value {text!r} is not valid YAML") from None
+    return out
 
 
 def _choice(key: str, value: Any, allowed) -> None:
