@@ -15,7 +15,7 @@ import sys
 from pathlib import Path
 
 from torchrl_daecrit.checkpoint_io import atomic_write_json
-from torchrl_daecrit.training.checkpoints import load_planner
+from torchrl_daecrit.models.checkpoints import load_planner
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -7,7 +7,7 @@ from pathlib import Path
 import torch
 
 from torchrl_daecrit.models.registry import make_value_net
-from torchrl_daecrit.training.checkpoints import load_planner, save_planner
+from torchrl_daecrit.models.checkpoints import load_planner, save_planner
 
 SCRIPT = Path(__file__).resolve().parents[1] / "scripts" / "ship_planner.py"
 

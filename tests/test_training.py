@@ -15,7 +15,8 @@ from tensordict import TensorDict
 
 from torchrl_daecrit import keys as K
 from torchrl_daecrit.models.registry import make_value_net
-from torchrl_daecrit.training.checkpoints import load_planner, load_train_state
+from torchrl_daecrit.models.checkpoints import load_planner
+from torchrl_daecrit.training.checkpoints import load_train_state
 from torchrl_daecrit.training.config import DEFAULTS, apply_overrides, load_recipe, validate_config
 from torchrl_daecrit.training.imitation import discounted_returns
 from torchrl_daecrit.training.loss import ValueLoss
@@ -215,7 +216,7 @@ def test_sigkill_then_resume_continues_from_checkpoint(tmp_path):
 
 
 def test_init_checkpoint_fine_tunes_from_a_planner_instead_of_imitation(tmp_path):
-    from torchrl_daecrit.training.checkpoints import save_planner
+    from torchrl_daecrit.models.checkpoints import save_planner
     from torchrl_daecrit.training.value_rl import ValueTrainer
 
     torch.manual_seed(123)
@@ -238,7 +239,7 @@ def test_init_checkpoint_fine_tunes_from_a_planner_instead_of_imitation(tmp_path
 def test_init_checkpoint_errors_name_the_problem(tmp_path):
     with pytest.raises(ValueError, match="imitation.episodes"):
         load_recipe(TINY, ["init.checkpoint=x.pt"])
-    from torchrl_daecrit.training.checkpoints import save_planner
+    from torchrl_daecrit.models.checkpoints import save_planner
     from torchrl_daecrit.training.value_rl import ValueTrainer
 
     save_planner(tmp_path / "cadrl.pt", make_value_net("cadrl"), net="cadrl")

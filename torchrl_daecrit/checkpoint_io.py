@@ -5,10 +5,12 @@ A checkpoint is ``torch.save`` of a plain dict carrying ``"schema"`` and
 ``"state_dict"``). Files are written to a temp file in the same folder, flushed
 and ``fsync``-ed, then ``os.replace``-d, so a crash leaves either the old or the
 new file, never a half one (:func:`atomic_save`, :func:`atomic_write_text`,
-:func:`atomic_write_json`). Loading uses ``torch.load(..., weights_only=True)``
+:func:`atomic_write_json`); the temp file is removed on any exception, and
+:func:`remove_stale_temps` clears those a killed process left behind. Loading uses ``torch.load(..., weights_only=True)``
 (:func:`checked_load`: no arbitrary unpickling), and :func:`load_state_into`
 checks every key, shape and value before it copies anything, so a mismatched
-file never leaves a half-loaded module. Every error names the file.
+file never leaves a half-loaded module. Every error names the file; an unusable
+file is a :class:`~torchrl_daecrit.errors.ConfigError` (a ``ValueError``).
 """
 from __future__ import annotations
 
@@ -20,6 +22,8 @@ from typing import Any, Callable, Mapping
 
 import torch
 
+from .errors import ConfigError
+
 __all__ = [
     "atomic_save",
     "atomic_write_json",
@@ -27,7 +31,12 @@ __all__ = [
     "checked_load",
     "check_state_dict",
     "load_state_into",
+    "remove_stale_temps",
+    "TEMP_SUFFIX",
 ]
+
+#: Suffix of the temp files of an atomic write (``.NAME.<random>.tmp`` beside ``NAME``).
+TEMP_SUFFIX = ".tmp"
 
 
 def _default_mode() -> int:
@@ -37,22 +46,54 @@ def _default_mode() -> int:
     return 0o666 & ~umask
 
 
+def _temp_prefix(name: str) -> str:
+    return f".{name}."
+
+
 def _atomic_write(path: str | os.PathLike, write: Callable, binary: bool) -> Path:
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    fd, tmp = tempfile.mkstemp(prefix=_temp_prefix(path.name), suffix=TEMP_SUFFIX, dir=path.parent)
+    replaced = False
     try:
-        with os.fdopen(fd, "wb" if binary else "w") as fh:
+        try:
+            fh = os.fdopen(fd, "wb" if binary else "w")
+        except BaseException:
+            os.close(fd)
+            raise
+        with fh:
             write(fh)
             fh.flush()
             os.fsync(fh.fileno())
         os.chmod(tmp, _default_mode())
         os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
+        replaced = True
+    finally:
+        if not replaced:  # any exception, KeyboardInterrupt included: no temp file left behind
+            try:
+                os.unlink(tmp)
+            except FileNotFoundError:
+                pass
     return path
+
+
+def remove_stale_temps(folder: str | os.PathLike, names: tuple[str, ...]) -> list[Path]:
+    """Delete the temp files an atomic write of ``folder/NAME`` (NAME in ``names``) left behind.
+
+    A process killed mid-write (SIGKILL, power loss) cannot clean up its
+    ``.NAME.*.tmp`` file; call this when a run folder is (re)opened by its only
+    writer. Returns the removed paths.
+    """
+    folder = Path(folder)
+    removed = []
+    if not folder.is_dir():
+        return removed
+    for name in names:
+        for tmp in folder.glob(f"{_temp_prefix(name)}*{TEMP_SUFFIX}"):
+            if tmp.is_file():
+                tmp.unlink(missing_ok=True)
+                removed.append(tmp)
+    return removed
 
 
 def atomic_save(payload: dict[str, Any], path: str | os.PathLike) -> Path:
@@ -81,7 +122,7 @@ def checked_load(path: str | os.PathLike, schema: str, version: int, required: t
 
     Raises:
         FileNotFoundError: no such file.
-        ValueError: truncated or not a ``torch.save`` file, a pickle that is not
+        ConfigError: truncated or not a ``torch.save`` file, a pickle that is not
             plain tensors/containers, another schema or version, or missing fields;
             the message names the file.
     """
@@ -91,18 +132,18 @@ def checked_load(path: str | os.PathLike, schema: str, version: int, required: t
     try:
         payload = torch.load(path, map_location="cpu", weights_only=True)
     except Exception as err:  # truncated zip, foreign pickles, ...
-        raise ValueError(f"cannot read checkpoint {str(path)!r} {_explain(err)}") from err
+        raise ConfigError(f"cannot read checkpoint {str(path)!r} {_explain(err)}") from err
     fields = ("schema", "version", *required)
     missing = [k for k in fields if k not in payload] if isinstance(payload, dict) else list(fields)
     if missing:
-        raise ValueError(
+        raise ConfigError(
             f"checkpoint {str(path)!r} is not a torchrl_daecrit checkpoint dict with keys {'/'.join(fields)} "
             f"(missing: {', '.join(missing)})"
         )
     if payload["schema"] != schema:
-        raise ValueError(f"checkpoint {str(path)!r} has schema {payload['schema']!r}, expected {schema!r}")
+        raise ConfigError(f"checkpoint {str(path)!r} has schema {payload['schema']!r}, expected {schema!r}")
     if payload["version"] != version:
-        raise ValueError(
+        raise ConfigError(
             f"checkpoint {str(path)!r} has version {payload['version']!r} of {schema!r}, this code reads version {version}"
         )
     return payload
@@ -121,36 +162,40 @@ def _explain(err: Exception) -> str:
 
 
 def check_state_dict(module: torch.nn.Module, state_dict: Any, path: str | os.PathLike, what: str | None = None) -> None:
-    """Raise ``ValueError`` naming ``path`` unless ``state_dict`` fits ``module`` exactly.
+    """Raise ``ConfigError`` naming ``path`` unless ``state_dict`` fits ``module`` exactly.
 
     Checks the type, the key set (nothing missing, nothing unexpected), every
-    tensor's shape and that floating-point weights are finite; copies nothing.
+    tensor's shape, that weights the module holds as floats are floats in the
+    file too (an integer tensor would load silently truncated) and finite;
+    copies nothing.
     """
     what = what or type(module).__name__
     head = f"checkpoint {str(path)!r} does not match {what}"
     if not isinstance(state_dict, Mapping) or not all(isinstance(v, torch.Tensor) for v in state_dict.values()):
-        raise ValueError(f"{head}: its state_dict is not a mapping of tensors")
+        raise ConfigError(f"{head}: its state_dict is not a mapping of tensors")
     own = module.state_dict()
     missing = sorted(set(own) - set(state_dict))
     unexpected = sorted(set(state_dict) - set(own))
     if missing or unexpected:
-        raise ValueError(f"{head}: missing keys {missing[:5]}, unexpected keys {unexpected[:5]}")
+        raise ConfigError(f"{head}: missing keys {missing[:5]}, unexpected keys {unexpected[:5]}")
     for k, ref in own.items():
         got = state_dict[k]
         if tuple(got.shape) != tuple(ref.shape):
-            raise ValueError(f"{head}: {k!r} has shape {tuple(got.shape)}, the model needs {tuple(ref.shape)}")
+            raise ConfigError(f"{head}: {k!r} has shape {tuple(got.shape)}, the model needs {tuple(ref.shape)}")
+        if ref.is_floating_point() and not got.is_floating_point():
+            raise ConfigError(f"{head}: {k!r} has dtype {got.dtype}, the model needs floating-point weights ({ref.dtype})")
         if got.is_floating_point() and not bool(torch.isfinite(got).all()):
-            raise ValueError(f"{head}: {k!r} holds NaN/inf weights")
+            raise ConfigError(f"{head}: {k!r} holds NaN/inf weights")
 
 
 def load_state_into(module: torch.nn.Module, state_dict: Any, path: str | os.PathLike, what: str | None = None) -> None:
     """``module.load_state_dict(state_dict, strict=True)`` -- all or nothing.
 
     :func:`check_state_dict` runs first, so on any mismatch ``module`` is left
-    exactly as it was and the ``ValueError`` names ``path``.
+    exactly as it was and the ``ConfigError`` names ``path``.
     """
     check_state_dict(module, state_dict, path, what)
     try:
         module.load_state_dict(state_dict, strict=True)
     except RuntimeError as err:  # pragma: no cover - dtype casts the checks above cannot foresee
-        raise ValueError(f"checkpoint {str(path)!r} does not match {what or type(module).__name__}: {err}") from err
+        raise ConfigError(f"checkpoint {str(path)!r} does not match {what or type(module).__name__}: {err}") from err

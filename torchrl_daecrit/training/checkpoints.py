@@ -1,16 +1,19 @@
-"""Planner checkpoints (shipped weights) and resumable training state.
+"""Resumable training state (``train_state.pt``).
 
-* ``planner.pt`` (schema ``torchrl_daecrit.planner`` v1): the value net's name,
-  constructor kwargs and weights, the defense it was trained with (or None), and
-  metadata (recipe, commit, validation numbers). :func:`load_planner` rebuilds the
-  net and never returns a half-loaded model.
-* ``train_state.pt`` (schema ``torchrl_daecrit.train_state`` v1): everything
-  :class:`~torchrl_daecrit.training.value_rl.ValueTrainer` needs to resume: the
-  online and target nets, the optimizer, the replay buffer contents and write
-  cursor, the epsilon schedule and its generator, the target-update counter, the
-  episode counters (so the env's seeded episode stream continues) and torch's RNG.
-  Episodes in flight when the process died are lost (at most one checkpoint
-  interval of work).
+Schema ``torchrl_daecrit.train_state`` v1: everything
+:class:`~torchrl_daecrit.training.value_rl.ValueTrainer` needs to resume: the
+online and target nets, the optimizer, the replay buffer contents and write
+cursor, the epsilon schedule and its generator, the target-update counter, the
+episode counters (so the env's seeded episode stream continues) and torch's RNG.
+Episodes in flight when the process died are lost (at most one checkpoint
+interval of work).
+
+The replay storage is saved up to its filled length only (:func:`trim_replay`;
+a ``LazyTensorStorage`` holds ``capacity`` rows from its first write on) and
+padded back to the buffer's capacity on load (:func:`pad_replay`), so the
+restored buffer holds the same rows, length and cursor.
+
+Planner checkpoints (``planner.pt``) are :mod:`torchrl_daecrit.models.checkpoints`.
 """
 from __future__ import annotations
 
@@ -20,66 +23,49 @@ from typing import Any
 import torch
 from tensordict.nn import TensorDictModule
 
-from ..checkpoint_io import atomic_save, check_state_dict, checked_load, load_state_into
-from ..models.registry import make_value_net
+from ..checkpoint_io import atomic_save, check_state_dict, checked_load
 
-__all__ = [
-    "PLANNER_SCHEMA",
-    "TRAIN_STATE_SCHEMA",
-    "save_planner",
-    "load_planner",
-    "load_planner_into",
-    "save_train_state",
-    "load_train_state",
-]
+__all__ = ["TRAIN_STATE_SCHEMA", "VERSION", "save_train_state", "load_train_state", "trim_replay", "pad_replay"]
 
-PLANNER_SCHEMA = "torchrl_daecrit.planner"
 TRAIN_STATE_SCHEMA = "torchrl_daecrit.train_state"
 VERSION = 1
 
 
-def save_planner(path, value_net: TensorDictModule, net: str, defense: dict | None = None,
-                 net_kwargs: dict | None = None, meta: dict | None = None) -> Path:
-    payload = {
-        "schema": PLANNER_SCHEMA,
-        "version": VERSION,
-        "config": {"net": net, "net_kwargs": dict(net_kwargs or {}), "defense": defense},
-        "state_dict": {k: v.detach().clone() for k, v in value_net.state_dict().items()},
-        "meta": dict(meta or {}),
-    }
-    return atomic_save(payload, path)
+def _map_rows(tree: Any, fn) -> Any:
+    """``fn`` on every tensor of a nested state dict; containers keep their type and ``_metadata``
+    (a TensorDict state dict is an ``OrderedDict`` whose ``_metadata`` holds the batch size)."""
+    if isinstance(tree, dict):
+        out = type(tree)((k, _map_rows(v, fn)) for k, v in tree.items())
+        if hasattr(tree, "_metadata"):
+            out._metadata = tree._metadata
+        return out
+    return fn(tree) if isinstance(tree, torch.Tensor) else tree
 
 
-def load_planner(path) -> tuple[TensorDictModule, dict[str, Any]]:
-    """Rebuild the value net of a planner checkpoint; returns ``(value_net, payload)``.
-
-    Raises ``FileNotFoundError`` / ``ValueError`` (naming the file) for a missing,
-    truncated, foreign or mismatched file; a net is only returned fully loaded.
-    """
-    payload = checked_load(path, PLANNER_SCHEMA, VERSION, required=("config", "state_dict"))
-    cfg = payload["config"]
-    if not isinstance(cfg, dict) or not isinstance(cfg.get("net_kwargs", {}), dict):
-        raise ValueError(f"checkpoint {str(path)!r} has a malformed config {cfg!r}")
-    try:
-        net = make_value_net(cfg["net"], **cfg.get("net_kwargs", {}))
-    except (KeyError, TypeError, ValueError) as err:
-        raise ValueError(f"checkpoint {str(path)!r} names an unusable value net: {err}") from err
-    load_state_into(net, payload["state_dict"], path, what=f"the {cfg['net']} network")
-    net.eval()
-    return net, payload
+def trim_replay(replay_state: dict) -> dict:
+    """A replay buffer ``state_dict`` whose storage keeps only its first ``_len`` rows."""
+    storage = replay_state["_storage"]
+    n = int(storage["_len"])
+    return {**replay_state, "_storage": {**storage, "_storage": _map_rows(storage["_storage"], lambda t: t[:n].clone())}}
 
 
-def load_planner_into(value_net: TensorDictModule, path) -> dict[str, Any]:
-    """Load a planner checkpoint's weights into an existing ``value_net``, all or nothing.
+def pad_replay(replay_state: dict, capacity: int) -> dict:
+    """Inverse of :func:`trim_replay`: storage rows padded with zeros back to ``capacity``."""
+    storage = replay_state["_storage"]
+    n = int(storage["_len"])
+    if not isinstance(storage.get("_storage"), dict) or not 0 <= n <= capacity:
+        raise ValueError(f"its replay memory holds {n} rows, more than this run's rl.capacity={capacity}")
 
-    The file is fully read and checked (schema, version, every key and shape)
-    before any weight is copied: on any error ``value_net`` is unchanged.
-    Returns the payload.
-    """
-    payload = checked_load(path, PLANNER_SCHEMA, VERSION, required=("config", "state_dict"))
-    net = payload["config"].get("net") if isinstance(payload["config"], dict) else None
-    load_state_into(value_net, payload["state_dict"], path, what=f"this value net (the file holds a {net!r} net)")
-    return payload
+    def pad(t: torch.Tensor) -> torch.Tensor:
+        if t.shape[0] == capacity:
+            return t
+        if t.shape[0] != n:
+            raise ValueError(f"its replay memory has {t.shape[0]} rows where its length says {n}")
+        out = torch.zeros((capacity, *t.shape[1:]), dtype=t.dtype)
+        out[:n] = t
+        return out
+
+    return {**replay_state, "_storage": {**storage, "_storage": _map_rows(storage["_storage"], pad)}}
 
 
 def save_train_state(path, *, config, state, value_net, loss, optimizer, replay, explorer, updater_counter) -> Path:
@@ -92,7 +78,7 @@ def save_train_state(path, *, config, state, value_net, loss, optimizer, replay,
         "value_net": value_net.state_dict(),
         "target_params": target,
         "optimizer": optimizer.state_dict(),
-        "replay": replay.state_dict() if len(replay) else None,
+        "replay": trim_replay(replay.state_dict()) if len(replay) else None,
         "explorer": {"steps_done": explorer.steps_done, "eps": explorer.epsilon, "generator": explorer.generator.get_state()},
         "updater_counter": int(updater_counter),
         "torch_rng": torch.get_rng_state(),

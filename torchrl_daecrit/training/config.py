@@ -1,26 +1,41 @@
-"""Training recipes: nested YAML with typed defaults, dotted ``key=value`` overrides.
+"""Training recipes of every stage: YAML with typed defaults and ``key=value`` overrides.
 
-Every key of a recipe must exist in :data:`DEFAULTS` (an unknown key is an error
-naming it); values are checked against the default's type (numbers must be
-finite), the ranges in :data:`_RANGES` and the choices in :data:`_CHOICES`; then
-the cross-key rules (:func:`_check_combination`). Every error is one
-``ValueError`` naming the key, the value and what is allowed. The resolved
-config is saved beside the run's outputs.
+One loader for all recipes, :func:`load_config` (what ``daecrit train RECIPE``
+runs): it reads the YAML safely (plain values only), picks the stage from the
+recipe's ``stage`` key and validates the recipe with that stage's schema:
 
-Defaults are the paper's / CrowdNav's settings (Algorithm 1, Sec. VII-A,
-crowdnav-anchor.md Sec. 1.7); recipes that deviate say so in a comment.
+* value training (no ``stage`` key, or ``stage: value``): nested keys of
+  :data:`DEFAULTS`, dotted overrides (``rl.episodes=500``), run by
+  :class:`~torchrl_daecrit.training.value_rl.ValueTrainer`;
+* defense fits (``stage: dae``; ``model`` dae, ssr, pid_piper or deployable):
+  the flat keys of :data:`FIT_DEFAULTS`, run by
+  :func:`~torchrl_daecrit.training.fit_stage.run_fit`.
+
+Every key must exist in the stage's defaults (an unknown key is an error naming
+it); values are checked against the default's type (numbers must be finite),
+the stage's ranges and choices, then its cross-key rules. Every error is one
+:class:`~torchrl_daecrit.errors.ConfigError` line naming the key, the value and
+what is allowed: malformed YAML, a recipe that is not a mapping and Python tags
+included. The resolved config is saved beside the run's outputs.
+
+Defaults are the paper's / CrowdNav's settings (Algorithm 1, Sec. VII-A);
+recipes that deviate say so in a comment.
 """
 from __future__ import annotations
 
 import copy
 import math
 import re
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import yaml
 
-__all__ = ["DEFAULTS", "load_recipe", "apply_overrides", "validate_config", "NETS"]
+from ..errors import ConfigError
+
+__all__ = ["DEFAULTS", "FIT_DEFAULTS", "FIT_MODELS", "NETS", "STAGES", "Recipe", "apply_overrides", "load_config",
+           "load_recipe", "read_recipe", "validate_config", "validate_fit_config"]
 
 NETS = ("crit_lstm", "lstm_rl", "sarl", "cadrl")
 
@@ -112,61 +127,105 @@ _POSITIVE = {"imitation.lr", "rl.lr"}
 _DEFENSES_WITH_CHECKPOINT = ("dae", "kalman", "ssr", "pid_piper", "deployable")
 _NAME = re.compile(r"[A-Za-z0-9][A-Za-z0-9_.-]*")
 
+#: Keys of a defense-fit recipe (``stage: dae``) and their defaults.
+FIT_DEFAULTS: dict[str, Any] = {
+    "stage": "dae",
+    "name": None,  # run name (TensorBoard experiment); default: the model
+    "model": "dae",  # dae | ssr | pid_piper | deployable
+    "out": None,  # checkpoint path (required)
+    "samples": 138_500,  # training samples (paper: 138,500)
+    "val_samples": 20_000,
+    "data_seed": 0,  # env seed of the training episodes; validation uses data_seed + 1
+    "seeds": None,  # model seeds (dae: 5, pid_piper: 3)
+    "updates": None,  # optimizer updates per seed (dae: 500, pid_piper: 2000)
+    "activation": "leaky_relu",  # DAE hidden activation
+    "standardise": True,  # DAE input standardisation
+    "tensorboard": None,  # TensorBoard folder for the losses
+}
+#: Models a fit recipe can name.
+FIT_MODELS = ("dae", "ssr", "pid_piper", "deployable")
+#: ``stage:`` values of a recipe: value training (also: no ``stage`` key) and the defense fits.
+STAGES = ("value", "dae")
+
+
+@dataclass(frozen=True)
+class _Schema:
+    """One stage's keys: defaults (their types), ranges, choices, nullable keys and their types."""
+
+    defaults: dict
+    ranges: dict
+    choices: dict
+    nullable: dict  # path -> the type of a non-null value
+    positive: frozenset = field(default_factory=frozenset)
+
+
+_VALUE = _Schema(DEFAULTS, _RANGES, _CHOICES, {k: str for k in _NULLABLE}, frozenset(_POSITIVE))
+_FIT = _Schema(
+    FIT_DEFAULTS,
+    ranges={"samples": (1, None), "val_samples": (1, None), "data_seed": (0, _MAX_SEED - 1), "seeds": (1, None),
+            "updates": (1, None)},
+    choices={"stage": ("dae",), "model": FIT_MODELS},
+    nullable={"name": str, "out": str, "seeds": int, "updates": int, "tensorboard": str},
+)
+
 
 def _walk(cfg: dict, defaults: dict, prefix: str = ""):
     for key, value in cfg.items():
         path = f"{prefix}{key}"
         if key not in defaults:
             valid = ", ".join(f"{prefix}{k}" for k in defaults)
-            raise ValueError(f"unknown config key {path!r}; valid keys here: {valid}")
+            raise ConfigError(f"unknown config key {path!r}; valid keys here: {valid}")
         default = defaults[key]
         if isinstance(default, dict):
             if not isinstance(value, dict):
-                raise ValueError(f"config key {path!r} must be a mapping, got {value!r}")
+                raise ConfigError(f"config key {path!r} must be a mapping, got {value!r}")
             yield from _walk(value, default, path + ".")
         else:
             yield path, value, default
 
 
-def _check_value(path: str, value: Any, default: Any) -> Any:
-    if value is None and path in _NULLABLE:
-        return None
+def _check_value(path: str, value: Any, default: Any, schema: _Schema = _VALUE) -> Any:
+    if path in schema.nullable:
+        if value is None:
+            return None
+        if default is None:  # the type a set value must have
+            default = {str: "", int: 0}[schema.nullable[path]]
     if isinstance(default, bool):
         if not isinstance(value, bool):
-            raise ValueError(f"config key {path!r} must be true or false, got {value!r}")
+            raise ConfigError(f"config key {path!r} must be true or false, got {value!r}")
     elif isinstance(default, int):
         if isinstance(value, bool) or not isinstance(value, int):
-            raise ValueError(f"config key {path!r} must be an integer, got {value!r}")
+            raise ConfigError(f"config key {path!r} must be an integer, got {value!r}")
     elif isinstance(default, float):
         if isinstance(value, bool) or not isinstance(value, (int, float)):
-            raise ValueError(f"config key {path!r} must be a number, got {value!r}")
+            raise ConfigError(f"config key {path!r} must be a number, got {value!r}")
         value = float(value)
         if not math.isfinite(value):
-            raise ValueError(f"config key {path!r} must be a finite number, got {value!r}")
+            raise ConfigError(f"config key {path!r} must be a finite number, got {value!r}")
     elif isinstance(default, list):
         if not (isinstance(value, list) and len(value) == 2 and all(isinstance(v, int) and not isinstance(v, bool) for v in value)):
-            raise ValueError(f"config key {path!r} must be a [LO, HI] pair of integers, got {value!r}")
+            raise ConfigError(f"config key {path!r} must be a [LO, HI] pair of integers, got {value!r}")
         if not 0 <= value[0] <= value[1] <= 64:
-            raise ValueError(f"config key {path!r}={value!r} needs 0 <= LO <= HI <= 64")
-    elif isinstance(default, str) or (default is None and path in _NULLABLE):
+            raise ConfigError(f"config key {path!r}={value!r} needs 0 <= LO <= HI <= 64")
+    elif isinstance(default, str):
         if not isinstance(value, str) or not value:
-            raise ValueError(f"config key {path!r} must be a non-empty string, got {value!r}")
+            raise ConfigError(f"config key {path!r} must be a non-empty string, got {value!r}")
         if path == "name" and not _NAME.fullmatch(value):
-            raise ValueError(f"config key 'name'={value!r} must be a plain run name (letters, digits, '_', '.', '-'; "
-                             "it names the folder runs/NAME)")
-    if path in _CHOICES and value not in _CHOICES[path]:
-        raise ValueError(f"config key {path!r}={value!r} is not allowed; valid: {', '.join(_CHOICES[path])}")
-    if path in _RANGES:
-        lo, hi = _RANGES[path]
+            raise ConfigError(f"config key 'name'={value!r} must be a plain run name (letters, digits, '_', '.', '-'; "
+                              "it names the folder runs/NAME)")
+    if path in schema.choices and value not in schema.choices[path]:
+        raise ConfigError(f"config key {path!r}={value!r} is not allowed; valid: {', '.join(schema.choices[path])}")
+    if path in schema.ranges:
+        lo, hi = schema.ranges[path]
         if (lo is not None and value < lo) or (hi is not None and value > hi):
-            raise ValueError(f"config key {path!r}={value!r} is out of range [{lo}, {'inf' if hi is None else hi}]")
-        if path in _POSITIVE and not value > lo:
-            raise ValueError(f"config key {path!r}={value!r} must be > {lo}")
+            raise ConfigError(f"config key {path!r}={value!r} is out of range [{lo}, {'inf' if hi is None else hi}]")
+        if path in schema.positive and not value > lo:
+            raise ConfigError(f"config key {path!r}={value!r} must be > {lo}")
     return value
 
 
 def _check_combination(cfg: dict) -> None:
-    """Rules between keys of a resolved config (one ValueError naming the keys and values)."""
+    """Rules between keys of a resolved value-training config (one ConfigError naming the keys and values)."""
     from ..evaluation.config import check_scene_capacity
 
     scenario = cfg["env"]["scenario"]
@@ -175,16 +234,34 @@ def _check_combination(cfg: dict) -> None:
         check_scene_capacity(scenario, cfg[head][tail][1], 1, what=f"config key {key!r}={cfg[head][tail]!r}")
     rl = cfg["rl"]
     if rl["batch_size"] > rl["capacity"]:
-        raise ValueError(f"config key 'rl.batch_size'={rl['batch_size']} is larger than 'rl.capacity'={rl['capacity']}: "
-                         "the replay memory could never fill a batch; need batch_size <= capacity")
+        raise ConfigError(f"config key 'rl.batch_size'={rl['batch_size']} is larger than 'rl.capacity'={rl['capacity']}: "
+                          "the replay memory could never fill a batch; need batch_size <= capacity")
     init = cfg["init"]["checkpoint"]
     if init is not None and cfg["imitation"]["episodes"] > 0:
-        raise ValueError(f"config key 'init.checkpoint'={init!r} replaces the imitation stage, but "
-                         f"'imitation.episodes'={cfg['imitation']['episodes']}; set imitation.episodes=0 to fine-tune")
+        raise ConfigError(f"config key 'init.checkpoint'={init!r} replaces the imitation stage, but "
+                          f"'imitation.episodes'={cfg['imitation']['episodes']}; set imitation.episodes=0 to fine-tune")
     d = cfg["defense"]
     if d["checkpoint"] is not None and d["name"] not in _DEFENSES_WITH_CHECKPOINT:
-        raise ValueError(f"config key 'defense.checkpoint'={d['checkpoint']!r} is not used by defense.name={d['name']!r}; "
-                         f"only {', '.join(_DEFENSES_WITH_CHECKPOINT)} load one")
+        raise ConfigError(f"config key 'defense.checkpoint'={d['checkpoint']!r} is not used by defense.name={d['name']!r}; "
+                          f"only {', '.join(_DEFENSES_WITH_CHECKPOINT)} load one")
+
+
+def _check_fit_combination(cfg: dict) -> None:
+    """Rules of a resolved fit config: a writable ``.pt`` output that is not some other file."""
+    if cfg["out"] is None:
+        raise ConfigError("config key 'out' (the checkpoint path) is missing: set out: PATH.pt in the recipe "
+                          "or the override out=PATH.pt")
+    out = Path(cfg["out"])
+    if out.suffix != ".pt" or out.is_dir():
+        raise ConfigError(f"config key 'out'={cfg['out']!r} must be a .pt checkpoint file path")
+    if out.exists():
+        try:
+            head = out.read_bytes()[:4]
+        except OSError as err:
+            raise ConfigError(f"config key 'out'={cfg['out']!r} cannot be read: {err}") from None
+        if head != b"PK\x03\x04":  # torch.save's zip format: refuse to overwrite anything else
+            raise ConfigError(f"config key 'out'={cfg['out']!r} exists and is not a torch checkpoint; "
+                              "refusing to overwrite it")
 
 
 def _merge(base: dict, upd: dict) -> dict:
@@ -194,55 +271,134 @@ def _merge(base: dict, upd: dict) -> dict:
     return out
 
 
-def validate_config(cfg: dict) -> dict:
-    """Check every key and value against :data:`DEFAULTS`; return the full resolved config."""
-    for path, value, default in _walk(cfg, DEFAULTS):
-        _check_value(path, value, default)
-    resolved = _merge(DEFAULTS, cfg)
-    for path, value, default in _walk(resolved, DEFAULTS):
+def _validate(cfg: dict, schema: _Schema) -> dict:
+    for path, value, default in _walk(cfg, schema.defaults):
+        _check_value(path, value, default, schema)
+    resolved = _merge(schema.defaults, cfg)
+    for path, value, default in _walk(resolved, schema.defaults):
         parent = resolved
         *head, last = path.split(".")
         for h in head:
             parent = parent[h]
-        parent[last] = _check_value(path, value, default)
+        parent[last] = _check_value(path, value, default, schema)
+    return resolved
+
+
+def validate_config(cfg: dict) -> dict:
+    """Check every key and value of a value-training config against :data:`DEFAULTS`; return it resolved."""
+    resolved = _validate(cfg, _VALUE)
     _check_combination(resolved)
     return resolved
 
 
-def apply_overrides(cfg: dict, overrides: list[str]) -> dict:
-    """Apply ``dotted.key=value`` strings (values parsed as YAML scalars)."""
+def validate_fit_config(cfg: dict) -> dict:
+    """Check a defense-fit config against :data:`FIT_DEFAULTS`; return it resolved."""
+    resolved = _validate(cfg, _FIT)
+    _check_fit_combination(resolved)
+    return resolved
+
+
+def apply_overrides(cfg: dict, overrides: list[str], defaults: dict = DEFAULTS) -> dict:
+    """Apply ``dotted.key=value`` strings (values parsed as YAML scalars) to a copy of ``cfg``."""
     cfg = copy.deepcopy(cfg)
     for item in overrides:
-        if "=" not in item:
-            raise ValueError(f"override {item!r} must look like key=value (e.g. rl.episodes=500)")
+        if not isinstance(item, str) or "=" not in item:
+            raise ConfigError(f"override {item!r} must look like key=value (e.g. rl.episodes=500)")
         path, raw = item.split("=", 1)
+        path = path.strip()
         try:
             value = yaml.safe_load(raw)
         except yaml.YAMLError:
-            raise ValueError(f"override {item!r}: cannot parse value {raw!r}") from None
-        node, defaults = cfg, DEFAULTS
+            raise ConfigError(f"override {item!r}: cannot parse value {raw!r} (plain YAML values only)") from None
+        node, defs = cfg, defaults
         parts = path.split(".")
-        for p in parts[:-1]:
-            if p not in defaults or not isinstance(defaults[p], dict):
-                raise ValueError(f"unknown config key {path!r} in override {item!r}")
-            defaults = defaults[p]
+        for i, p in enumerate(parts[:-1]):
+            if p not in defs or not isinstance(defs[p], dict):
+                raise ConfigError(f"unknown config key {path!r} in override {item!r}")
+            defs = defs[p]
             node = node.setdefault(p, {})
-        if parts[-1] not in defaults:
-            raise ValueError(f"unknown config key {path!r} in override {item!r}")
+            if not isinstance(node, dict):
+                where = ".".join(parts[: i + 1])
+                raise ConfigError(f"config key {where!r} must be a mapping, got {node!r} (override {item!r})")
+        if parts[-1] not in defs:
+            raise ConfigError(f"unknown config key {path!r} in override {item!r}")
         node[parts[-1]] = value
     return cfg
 
 
-def load_recipe(path: str | Path, overrides: list[str] = ()) -> dict:
-    """Read a YAML recipe, apply overrides, validate; returns the resolved config."""
+def _yaml_problem(err: yaml.YAMLError) -> str:
+    """One line on a YAML error: the problem and where (PyYAML's own text spans several lines)."""
+    problem = getattr(err, "problem", None) or type(err).__name__
+    mark = getattr(err, "problem_mark", None)
+    where = f"line {mark.line + 1}, column {mark.column + 1}: " if mark is not None else ""
+    return f"{where}{' '.join(str(problem).split())}"
+
+
+def read_recipe(path: str | Path) -> dict:
+    """The YAML mapping of a recipe file, read safely; ConfigError (one line) for anything else.
+
+    Plain YAML values only: a ``!!python/...`` tag, invalid YAML or a top-level
+    list, string or number is refused naming the file. An empty file is ``{}``.
+    """
     path = Path(path)
     if not path.is_file():
         raise FileNotFoundError(f"recipe file not found: {str(path)!r}")
     try:
-        raw = yaml.safe_load(path.read_text()) or {}
+        text = path.read_text()
+    except (OSError, UnicodeDecodeError) as err:
+        raise ConfigError(f"recipe {str(path)!r} cannot be read: {err}") from None
+    try:
+        raw = yaml.safe_load(text)
+    except yaml.constructor.ConstructorError as err:
+        raise ConfigError(f"recipe {str(path)!r} uses a YAML tag this loader refuses (plain values only): "
+                          f"{_yaml_problem(err)}") from None
     except yaml.YAMLError as err:
-        raise ValueError(f"recipe {str(path)!r} is not valid YAML: {err}") from None
+        raise ConfigError(f"recipe {str(path)!r} is not valid YAML ({_yaml_problem(err)})") from None
+    if raw is None:
+        return {}
     if not isinstance(raw, dict):
-        raise ValueError(f"recipe {str(path)!r} must be a mapping of keys, got {type(raw).__name__}")
-    raw.pop("stage", None)  # the stage selector is read by the CLI
-    return validate_config(apply_overrides(raw, list(overrides)))
+        raise ConfigError(f"recipe {str(path)!r} must be a mapping of keys, got a {type(raw).__name__}: {raw!r:.60}")
+    bad = [k for k in raw if not isinstance(k, str)]
+    if bad:
+        raise ConfigError(f"recipe {str(path)!r} has a non-text key {bad[0]!r}")
+    return raw
+
+
+@dataclass(frozen=True)
+class Recipe:
+    """A validated recipe: its ``stage`` (one of :data:`STAGES`), the resolved ``config``, and where it came from."""
+
+    stage: str
+    config: dict
+    path: str
+    overrides: tuple[str, ...] = ()
+
+
+def load_config(path: str | Path, overrides: list[str] = ()) -> Recipe:
+    """Read a recipe of any stage, apply ``overrides``, validate: the one guarded loader.
+
+    Raises:
+        FileNotFoundError: no such file.
+        ConfigError: anything wrong with the file, its keys and values or the
+            overrides (one line naming the bad value).
+    """
+    raw = read_recipe(path)
+    stage = raw.get("stage", "value")
+    if stage not in STAGES:
+        raise ConfigError(f"recipe {str(path)!r}: config key 'stage'={stage!r} is not allowed; valid: "
+                          f"{', '.join(STAGES)} (no stage key: value training)")
+    overrides = tuple(overrides)
+    if stage == "dae":
+        return Recipe(stage, validate_fit_config(apply_overrides(raw, list(overrides), FIT_DEFAULTS)), str(path),
+                      overrides)
+    raw.pop("stage", None)
+    return Recipe(stage, validate_config(apply_overrides(raw, list(overrides))), str(path), overrides)
+
+
+def load_recipe(path: str | Path, overrides: list[str] = ()) -> dict:
+    """A value-training recipe's resolved config (:func:`load_config`; a fit recipe is a ConfigError)."""
+    recipe = load_config(path, overrides)
+    if recipe.stage != "value":
+        raise ConfigError(f"recipe {str(path)!r} is a defense-fit recipe (stage: {recipe.stage}), "
+                          "not a value-training one")
+    return recipe.config

@@ -6,9 +6,14 @@ terminated)`` with the discounted Monte-Carlo return ``sum_t' gamma^((t'-t) dt
 v_pref) r_t'`` (Eq. 12) as ``value_target``. Only episodes that end in success
 or collision are kept (timeouts are dropped, as in CrowdNav). The value net is
 then fitted with SGD (momentum 0.9) on MSE for ``epochs`` passes.
+
+:func:`imitation_stage` is the stage as a training run runs it: the
+demonstrations from the recipe's env (defense in the loop), the fit, and the
+replay memory seeded with the demonstrations (Algorithm 1 l. 12).
 """
 from __future__ import annotations
 
+import time
 from typing import Callable
 
 import torch
@@ -18,7 +23,13 @@ from .. import keys as K
 from ..envs.orca import OrcaPolicy
 from .loss import OBS_KEYS, VALUE_TARGET, ValueLoss
 
-__all__ = ["collect_demonstrations", "discounted_returns", "fit_imitation", "episode_transitions"]
+__all__ = ["collect_demonstrations", "discounted_returns", "fit_imitation", "episode_transitions", "imitation_stage",
+           "IL_DOMAIN", "REPLAY_KEYS"]
+
+#: Offset of the imitation episode stream (disjoint from the RL stream and the test sets).
+IL_DOMAIN = 1_000_003
+#: What a replay-memory transition keeps: the observation and the next step's observation, reward, terminated.
+REPLAY_KEYS = (*OBS_KEYS, *(("next", k) for k in (*OBS_KEYS, K.REWARD, K.TERMINATED)))
 
 
 def discounted_returns(rewards: torch.Tensor, discount: float) -> torch.Tensor:
@@ -123,3 +134,41 @@ def fit_imitation(
             log(epoch, history[-1])
     return history
 
+
+
+def imitation_stage(cfg: dict, learner, logger, state: dict, quiet: bool = True) -> None:
+    """Run the imitation stage of recipe ``cfg`` on ``learner``; records counts and timings in ``state``.
+
+    ``imitation.episodes`` ORCA episodes from the seeded stream ``IL_DOMAIN +
+    seed`` (at most 64 in parallel), ``imitation.epochs`` of SGD (generator
+    seed + 3), the kept transitions (the last ``rl.capacity``) into
+    ``learner.rb``, and the target net := the online net.
+    """
+    from .envs import make_training_env
+    from .progress import Progress
+
+    c = cfg["imitation"]
+    t0 = time.perf_counter()
+    bar = Progress(c["episodes"], "imitation: ORCA demonstrations", quiet)
+    env = make_training_env(cfg, min(64, c["episodes"]), "velocity", IL_DOMAIN + cfg["seed"])
+    data, counts = collect_demonstrations(env, c["episodes"], safety_space=c["safety_space"],
+                                          discount=learner.loss.discount, progress=bar.update)
+    bar.close()
+    state["il_counts"] = counts
+    collect_s = time.perf_counter() - t0
+    logger.log_scalar("il/demo_success", counts["success"] / max(1, sum(counts.values())), step=0)
+    bar = Progress(c["epochs"], "imitation: value fit", quiet)
+    gen = torch.Generator().manual_seed(cfg["seed"] + 3)
+
+    def log(epoch, loss):
+        logger.log_scalar("il/loss", loss, step=epoch)
+        bar.update(1, loss=f"{loss:.4f}")
+
+    fit_imitation(learner.loss, data, c["epochs"], lr=c["lr"], batch_size=c["batch_size"], generator=gen, log=log)
+    bar.close()
+    # The replay memory starts with the demonstrations (Algorithm 1 l. 12), TD targets from here on.
+    if data.shape[0]:
+        learner.rb.extend(data.select(*REPLAY_KEYS)[-cfg["rl"]["capacity"]:])
+    learner.copy_to_target()
+    state.update(phase="il_done", il_collect_s=collect_s, il_total_s=time.perf_counter() - t0,
+                 il_samples=int(data.shape[0]))

@@ -1,4 +1,4 @@
-"""``daecrit train RECIPE --seeds 0,1,2``: one training run per seed, locally or as Ray tasks (issue 10).
+"""``daecrit train RECIPE --seeds 0,1,2``: one training run per seed, locally or as Ray tasks.
 
 Each seed is the recipe with ``seed=<s>`` (an ordinary, single-process
 :class:`~.value_rl.ValueTrainer` run) in ``OUT/seed_<s>/``, laid out as any run
@@ -10,7 +10,9 @@ but no result resumes from it (so a retried Ray task continues where its worker
 died). With ``executor="ray"`` each seed is one task (one CPU, retried up to
 ``max_retries`` times); its run directory must be on a filesystem the worker
 sees (on a cluster: a shared one), as must a recipe's own weight paths; the
-shipped default weights travel with the task (:func:`_seed_task`).
+shipped default weights travel with the task (:func:`_seed_task`). The tasks run
+on the package's one Ray task loop, :func:`torchrl_daecrit.ray_runtime.run_tasks`
+(the evaluation cells' ``ray`` executor runs on it too).
 """
 from __future__ import annotations
 
@@ -22,6 +24,7 @@ import yaml
 
 from .. import __version__
 from ..checkpoint_io import atomic_write_json
+from ..errors import ConfigError
 from .config import load_recipe
 
 __all__ = ["parse_seeds", "train_seeds", "seed_statistics", "SeedsFailed", "SUMMARY_METRICS"]
@@ -41,21 +44,21 @@ class SeedsFailed(RuntimeError):
 
 
 def parse_seeds(text: str | list) -> list[int]:
-    """``"0,1,2"`` -> ``[0, 1, 2]``; ValueError naming a bad or repeated seed."""
+    """``"0,1,2"`` -> ``[0, 1, 2]``; ConfigError naming a bad or repeated seed."""
     items = text if isinstance(text, list) else [t.strip() for t in str(text).split(",")]
     seeds = []
     for t in items:
         try:
             s = int(t)
         except (TypeError, ValueError):
-            raise ValueError(f"--seeds {text!r}: {t!r} is not an integer (use e.g. --seeds 0,1,2)") from None
+            raise ConfigError(f"--seeds {text!r}: {t!r} is not an integer (use e.g. --seeds 0,1,2)") from None
         if s < 0:
-            raise ValueError(f"--seeds {text!r}: seed {s} must be >= 0")
+            raise ConfigError(f"--seeds {text!r}: seed {s} must be >= 0")
         if s in seeds:
-            raise ValueError(f"--seeds {text!r}: seed {s} is listed twice")
+            raise ConfigError(f"--seeds {text!r}: seed {s} is listed twice")
         seeds.append(s)
     if not seeds:
-        raise ValueError("--seeds needs at least one seed, e.g. --seeds 0,1,2")
+        raise ConfigError("--seeds needs at least one seed, e.g. --seeds 0,1,2")
     return seeds
 
 
@@ -84,23 +87,27 @@ def seed_statistics(seeds: list[int], metas: dict[int, dict]) -> dict:
 
 
 def _finished(run_dir: Path, cfg: dict) -> dict | None:
-    """The run's metrics if ``run_dir`` holds a finished run of ``cfg``; ValueError if it holds another config."""
+    """The run's metrics if ``run_dir`` holds a finished run of ``cfg``; ConfigError if it holds another config."""
     saved = run_dir / "config.yaml"
     if not saved.is_file():
         return None
     if yaml.safe_load(saved.read_text()) != cfg:
-        raise ValueError(f"run directory {str(run_dir)!r} holds a run of a different config; "
+        raise ConfigError(f"run directory {str(run_dir)!r} holds a run of a different config; "
                          "choose another --out or remove it")
     metrics = run_dir / "metrics.json"
     return json.loads(metrics.read_text()) if metrics.is_file() else None
 
 
 def _train_one(cfg: dict, run_dir: str, quiet: bool = True) -> dict:
-    """Train (or resume) one seed's run; returns its ``metrics.json`` content."""
+    """Train (or resume) one seed's run; returns its ``metrics.json`` content.
+
+    The seed's folder holds nothing or an unfinished run of this very config
+    (:func:`_finished` checked it), so the run resumes: from its
+    ``train_state.pt`` if there is one, else from the start.
+    """
     from .value_rl import ValueTrainer
 
-    run = Path(run_dir)
-    return ValueTrainer(cfg, run, quiet=quiet, resume=(run / "train_state.pt").exists()).run()
+    return ValueTrainer(cfg, Path(run_dir), quiet=quiet, resume=True).run()
 
 
 def _defense_file(cfg: dict) -> Path | None:
@@ -123,8 +130,8 @@ def _seed_task(cfg: dict, run_dir: str, weights: dict) -> dict:
     null``) is written into this node's copy of the package from the driver's
     bytes when it is missing there.
     """
-    from ..evaluation.executors import file_sha256
     from ..ray_runtime import write_shipped
+    from ..resources import file_sha256
 
     if weights:
         explicit = cfg["defense"]["checkpoint"]
@@ -140,13 +147,13 @@ def _seed_task(cfg: dict, run_dir: str, weights: dict) -> dict:
 
 
 def _run_ray(jobs: dict, ray_address, workers, max_retries) -> tuple[dict, list]:
-    from ..evaluation.executors import file_sha256
-    from ..ray_runtime import ensure_ray, error_text
+    """The seeds' runs as Ray tasks on the package's one task loop (:func:`~torchrl_daecrit.ray_runtime.run_tasks`)."""
+    from ..ray_runtime import ensure_ray, run_tasks
+    from ..resources import file_sha256
 
     ray = ensure_ray(ray_address, workers)
-    task = ray.remote(num_cpus=1, max_retries=max_retries, retry_exceptions=True)(_seed_task)
     shipped: dict = {}
-    pending = {}
+    seeds, args = [], []
     for s, (cfg, run_dir) in jobs.items():
         f = _defense_file(cfg)
         weights = {}
@@ -155,17 +162,15 @@ def _run_ray(jobs: dict, ray_address, workers, max_retries) -> tuple[dict, list]
             if sha not in shipped:
                 shipped[sha] = ray.put(f.read_bytes())
             weights = {"path": str(f), "sha": sha, "ref": shipped[sha]}
-        pending[task.remote(cfg, str(run_dir), weights)] = s
-    metas, failures = {}, []
-    while pending:
-        done, _ = ray.wait(list(pending), num_returns=1)
-        for ref in done:
-            s = pending.pop(ref)
-            try:
-                metas[s] = ray.get(ref)
-            except Exception as err:  # noqa: BLE001 - a failed seed is reported, the others go on
-                line, detail = error_text(err)
-                failures.append({"seed": s, "error": line, "detail": detail})
+        seeds.append(s)
+        args.append((cfg, str(run_dir), weights))
+    metas: dict = {}
+
+    def on_result(i: int, meta: dict) -> None:
+        metas[seeds[i]] = meta
+
+    failed = run_tasks(_seed_task, args, on_result, max_retries=max_retries, desc="seeds")
+    failures = [{"seed": seeds[i], "error": line, "detail": detail} for i, line, detail in failed]
     return metas, failures
 
 
@@ -190,13 +195,13 @@ def train_seeds(recipe: str | Path, overrides: list[str], seeds: list[int], out:
         SeedsFailed: some runs failed; the summary of the others is written first.
     """
     if executor not in ("local", "ray"):
-        raise ValueError(f"executor={executor!r} is not allowed for --seeds; valid: local, ray")
+        raise ConfigError(f"executor={executor!r} is not allowed for --seeds; valid: local, ray")
     if ray_address is not None and executor != "ray":
-        raise ValueError(f"ray_address={ray_address!r} needs executor 'ray', not {executor!r}")
+        raise ConfigError(f"ray_address={ray_address!r} needs executor 'ray', not {executor!r}")
     if isinstance(max_retries, bool) or not isinstance(max_retries, int) or max_retries < 0:
-        raise ValueError(f"max_retries={max_retries!r} must be an integer >= 0")
+        raise ConfigError(f"max_retries={max_retries!r} must be an integer >= 0")
     if any(o.split("=", 1)[0].strip() == "seed" for o in overrides):
-        raise ValueError("a seed=... override cannot be combined with --seeds (each run sets its own seed)")
+        raise ConfigError("a seed=... override cannot be combined with --seeds (each run sets its own seed)")
     seeds = parse_seeds(seeds)
     cfgs = {s: load_recipe(recipe, [*overrides, f"seed={s}"]) for s in seeds}  # every error before any run
     name = cfgs[seeds[0]]["name"]

@@ -1,4 +1,4 @@
-"""Identification and calibration of the deployable defense on clean ORCA data (issue 9).
+"""Identification and calibration of the deployable defense on clean ORCA data.
 
 From clean obstacle trajectories (``training/orca_data.py``, (p_t, v_t) per
 obstacle) this fits, by least squares (numpy ``lstsq``),
@@ -17,23 +17,20 @@ on the validation trajectories:
 For comparison the report also gives the residual of the same fit with the
 previous velocity v_{t-1} (the DAE's and SSR's input, §V / §VII-D).
 
-Command line (a ``stage: dae`` recipe with ``model: deployable`` runs the same
-fit through ``daecrit train recipes/deployable.yaml``)::
-
-    python -m torchrl_daecrit.training.deployable_fit --out checkpoints/deployable.pt
+Run it with ``daecrit train recipes/deployable.yaml`` (a ``stage: dae`` recipe
+with ``model: deployable``; :mod:`.fit_stage`).
 """
 from __future__ import annotations
 
-import sys
 from dataclasses import asdict, dataclass
 
 import numpy as np
 import torch
 
-from torchrl_daecrit.defenses.deployable import DEFAULT_GAIN, DeadReckoningModel
-from torchrl_daecrit.training.orca_data import OrcaData
+from ..defenses.deployable import DEFAULT_GAIN, DeadReckoningModel
+from .orca_data import OrcaData
 
-__all__ = ["DeployableFitConfig", "current_velocity_pairs", "fit_deployable", "main", "open_loop_drift"]
+__all__ = ["DeployableFitConfig", "current_velocity_pairs", "fit_deployable", "open_loop_drift"]
 
 
 @dataclass
@@ -132,21 +129,3 @@ def fit_deployable(train: OrcaData, val: OrcaData,
               "val_open_loop_drift": {"mean": float(drift.mean()), "max": float(drift.max()),
                                       "trajectories": int(len(drift))}}
     return model, report
-
-
-def main(argv: list[str] | None = None) -> int:
-    """CLI: ``python -m torchrl_daecrit.training.deployable_fit --out PATH [dae_fit options]``.
-
-    Runs :func:`torchrl_daecrit.training.dae_fit.main` with ``--model deployable``
-    (same data collection, checkpoint and ``.json`` sidecar).
-    """
-    from torchrl_daecrit.training.dae_fit import main as dae_main
-
-    argv = list(sys.argv[1:] if argv is None else argv)
-    if "--model" in argv or any(a.startswith("--model=") for a in argv):
-        raise ValueError("deployable_fit always fits model=deployable; drop the --model flag")
-    return dae_main(["--model", "deployable", *argv])
-
-
-if __name__ == "__main__":
-    raise SystemExit(main())

@@ -1,0 +1,123 @@
+"""The value-RL stage (Algorithm 1 l. 13-45) as a plain TorchRL loop.
+
+A single-process ``Collector`` over the batched env (with the optional frozen
+defense transform) and the epsilon-greedy ``LookaheadPolicy`` yields whole
+episodes (``trajs_per_batch=B``, ``traj_format="cat"``); success/collision
+episodes (and, with ``rl.store_timeouts``, timeout episodes as truncations) go
+into the learner's replay memory; per collected episode
+``rl.batches_per_episode`` SGD steps on the TD(0) target of the target net,
+which ``HardUpdate`` refreshes every ``rl.target_update`` episodes; epsilon
+anneals per episode. Metrics go to the logger every batch (flushed before the
+checkpoint, so a killed run's log is complete), validation every
+``validation.every`` episodes, a checkpoint every ``checkpoint.every``
+episodes and at the end.
+"""
+from __future__ import annotations
+
+import math
+import time
+from typing import Callable
+
+import torch
+from torchrl.collectors import Collector
+from torchrl.envs import TransformedEnv
+
+from .. import keys as K
+from ..planning.exploration import with_exploration
+from ..planning.lookahead import LookaheadPolicy
+from .envs import make_training_env
+from .imitation import REPLAY_KEYS
+from .learner import Learner
+from .progress import Progress
+
+__all__ = ["RL_DOMAIN", "rl_stage", "split_episodes"]
+
+#: Offset of the RL episode stream (disjoint from the imitation stream and the test sets).
+RL_DOMAIN = 0
+
+
+def split_episodes(batch) -> list:
+    """The episodes of a ``traj_format="cat"`` collector batch, by its trajectory ids."""
+    ids = batch["collector", "traj_ids"].reshape(-1)
+    bounds = torch.nonzero(ids[1:] != ids[:-1]).flatten().add(1).tolist()
+    starts, ends = [0] + bounds, bounds + [ids.numel()]
+    return [batch[s:e] for s, e in zip(starts, ends)]
+
+
+def rl_stage(cfg: dict, learner: Learner, state: dict, logger, save: Callable[[], None],
+             validate: Callable[[int, int, list], dict], quiet: bool = True) -> None:
+    """Run value RL until ``state["episodes"]`` reaches ``rl.episodes`` (continuing a resumed ``state``)."""
+    rl = cfg["rl"]
+    total = rl["episodes"]
+    if state["episodes"] >= total:
+        return
+    B = cfg["env"]["batch"]
+    env = make_training_env(cfg, B, "discrete", RL_DOMAIN + cfg["seed"])
+    base = env.base_env if isinstance(env, TransformedEnv) else env
+    base._episode_counter = state["env_episode_counter"]
+    policy = with_exploration(LookaheadPolicy(learner.value_net), learner.explorer)
+    collector = Collector(env, policy, frames_per_batch=B * 8, total_frames=-1, trajs_per_batch=B,
+                          traj_format="cat", auto_register_policy_transforms=False)
+    bar = Progress(total, f"value RL ({cfg['net']})", quiet, initial=state["episodes"])
+    next_ckpt = (state["episodes"] // cfg["checkpoint"]["every"] + 1) * cfg["checkpoint"]["every"]
+    every_val = cfg["validation"]["every"]
+    next_val = (state["episodes"] // every_val + 1) * every_val if every_val else math.inf
+    t_iter = time.perf_counter()
+    try:
+        for batch in collector:
+            t_sample = time.perf_counter() - t_iter
+            episodes = split_episodes(batch)
+            outcome = {"success": 0, "collision": 0, "timeout": 0}
+            keep = []
+            for ep in episodes:
+                last = ep[-1]["next"]
+                o = "success" if last[K.SUCCESS].item() else "collision" if last[K.COLLISION].item() else "timeout"
+                outcome[o] += 1
+                if o != "timeout" or rl["store_timeouts"]:
+                    keep.append(ep.select(*REPLAY_KEYS))
+            if keep:
+                learner.rb.extend(torch.cat(keep, 0))
+            n_eps = len(episodes)
+            t0 = time.perf_counter()
+            losses = []
+            if len(learner.rb) >= rl["batch_size"]:
+                losses = learner.sgd_steps(n_eps * rl["batches_per_episode"])
+                state["updates"] += len(losses)
+            t_update = time.perf_counter() - t0
+            learner.end_episodes(n_eps)
+            state["episodes"] += n_eps
+            state["env_episode_counter"] = base._episode_counter
+            ep_now = state["episodes"]
+            elapsed = time.perf_counter() - t_iter
+            state["wall_s"] += elapsed
+            metrics = {
+                "train/success": outcome["success"] / n_eps,
+                "train/collision": outcome["collision"] / n_eps,
+                "train/timeout": outcome["timeout"] / n_eps,
+                "train/epsilon": learner.explorer.epsilon,
+                "train/episodes_per_s": n_eps / max(elapsed, 1e-9),
+                "train/sample_s_per_episode": t_sample / n_eps,
+                "train/update_s_per_episode": t_update / n_eps,
+                "train/wall_s": state["wall_s"],
+                "train/replay_size": len(learner.rb),
+            }
+            if losses:
+                metrics["train/loss"] = sum(losses) / len(losses)
+            logger.log_metrics(metrics, step=ep_now)
+            logger.experiment.flush()  # on disk before the checkpoint: a killed run's log is complete
+            bar.update(n_eps, succ=f"{metrics['train/success']:.2f}", eps=f"{learner.explorer.epsilon:.2f}")
+            if ep_now >= next_val:
+                v = validate(cfg["validation"]["cases"], cfg["validation"]["seed"], cfg["validation"]["obstacles"])
+                v["episode"] = ep_now
+                state["validation"].append(v)
+                logger.log_metrics({f"val/{k}": x for k, x in v.items() if x is not None and k != "episode"}, step=ep_now)
+                next_val += every_val
+            if ep_now >= next_ckpt or ep_now >= total:
+                save()
+                next_ckpt += cfg["checkpoint"]["every"]
+            if ep_now >= total:
+                break
+            t_iter = time.perf_counter()
+    finally:
+        collector.shutdown()
+        bar.close()
