@@ -6,18 +6,22 @@ import math
 import pytest
 import torch
 from tensordict import TensorDict
+from tensordict.nn import TensorDictModule
 
 from torchrl_daecrit import keys as K
+from torchrl_daecrit.errors import ConfigError
 from torchrl_daecrit.geometry import rotate_joint_state
 from torchrl_daecrit.models import (
     VALUE_NETS,
     CADRLValue,
     CritLSTMValue,
+    JointStateFeatures,
     SARLValue,
     SortedLSTMValue,
     criticality,
     criticality_order,
     distance_order,
+    make_value_model,
     make_value_net,
 )
 
@@ -145,7 +149,7 @@ def test_crit_lstm_feeds_rows_in_criticality_order():
 @pytest.mark.parametrize("name", NETS)
 def test_value_invariant_to_order_and_padding_garbage(name):
     torch.manual_seed(0)  # only the weights; the data use seeded generators
-    net = _sensitive(make_value_net(name).module)
+    net = _sensitive(VALUE_NETS[name]())
     g = _gen(1)
     lead, n = (5, 3), 7
     self_state, rows = _random_rows(lead, n, seed=2)
@@ -176,7 +180,7 @@ def test_value_invariant_to_order_and_padding_garbage(name):
 
 @pytest.mark.parametrize("name", NETS)
 def test_zero_obstacles_finite_and_consistent(name):
-    net = make_value_net(name).module
+    net = VALUE_NETS[name]()
     self_state, rows = _random_rows((4,), 5, seed=3)
     with torch.no_grad():
         none = net(self_state, rows[:, :0], torch.zeros(4, 0, dtype=torch.bool))
@@ -277,15 +281,30 @@ def test_registry_sizes_match_crowdnav(name, params):
     assert sum(p.numel() for p in module.parameters()) == params  # CrowdNav's parameter counts (docs/planner.md)
     self_state, rows = _random_rows((2, 3), 4, seed=9)
     td = TensorDict(
-        {K.SELF_STATE: self_state, K.JOINT_STATE: rows, K.OBS_MASK: torch.ones(2, 3, 4, dtype=torch.bool)},
+        {K.SELF_STATE: self_state, K.JOINT_STATE: rows, K.JOINT_MASK: torch.ones(2, 3, 4, dtype=torch.bool)},
         batch_size=[2, 3],
     )
+    assert module.in_keys == [K.SELF_STATE, K.JOINT_STATE, K.JOINT_MASK]
     assert module(td)[K.STATE_VALUE].shape == (2, 3, 1)
 
 
+@pytest.mark.parametrize("name", NETS)
+def test_value_model_is_features_then_net_with_the_nets_weights(name):
+    net = make_value_net(name)
+    model = make_value_model(net)
+    assert isinstance(model[0], JointStateFeatures) and model[1] is net
+    # The weights live in make_value_net's module: checkpoints keep their keys.
+    assert all(k.startswith("module.") for k in net.state_dict())
+    assert list(model.state_dict()) == ["module.1." + k for k in net.state_dict()]
+    plain = make_value_model(VALUE_NETS[name]())  # a bare net is wrapped to read the feature keys
+    assert plain[1].in_keys == [K.SELF_STATE, K.JOINT_STATE, K.JOINT_MASK] and plain[1].out_keys == [K.STATE_VALUE]
+
+
 def test_registry_unknown_name_lists_valid():
-    with pytest.raises(ValueError, match="crit_lstm.*lstm_rl.*sarl"):
+    with pytest.raises(ConfigError, match="crit_lstm.*lstm_rl.*sarl"):
         make_value_net("transformer")
+    with pytest.raises(ValueError, match="in_keys"):
+        make_value_model(TensorDictModule(CADRLValue(), in_keys=["a", "b", "c"], out_keys=[K.STATE_VALUE]))
 
 
 def test_bad_inputs_raise():

@@ -15,6 +15,7 @@ from . import keys as K
 __all__ = [
     "min_distance_over_step",
     "rotate_joint_state",
+    "rotate_relative_joint_state",
     "time_to_collision",
     "SELF_STATE_DIM",
     "OBSTACLE_STATE_DIM",
@@ -53,12 +54,35 @@ def rotate_joint_state(
 ) -> tuple[torch.Tensor, torch.Tensor]:
     """Robot-centric rotation of CrowdNav (``CADRL.rotate``), batched and padded.
 
-    The frame has its x axis pointing from the robot to its goal
-    (``rot = atan2(gy - py, gx - px)``).
+    ``rotate_relative_joint_state(robot_state, obs_pos - p, obs_vel, obs_radius)``
+    with ``p`` the robot's position: see there for the frame and the outputs.
 
     Args:
         robot_state: ``[*b, 9]`` (px, py, vx, vy, radius, gx, gy, v_pref, theta).
         obs_pos, obs_vel: ``[*b, N, 2]`` world-frame obstacle positions/velocities.
+        obs_radius: ``[*b, N]``.
+    """
+    rel_pos = obs_pos - robot_state[..., K.RS_PX : K.RS_PY + 1].unsqueeze(-2)
+    return rotate_relative_joint_state(robot_state, rel_pos, obs_vel, obs_radius)
+
+
+def rotate_relative_joint_state(
+    robot_state: torch.Tensor,
+    rel_pos: torch.Tensor,
+    obs_vel: torch.Tensor,
+    obs_radius: torch.Tensor,
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """CrowdNav's robot-centric rotation from obstacle positions *relative to the robot*.
+
+    The frame has its x axis pointing from the robot to its goal
+    (``rot = atan2(gy - py, gx - px)``). Taking ``rel_pos = p_i - p`` directly
+    lets a caller that already works in a robot-centred frame (the lookahead, the
+    feature module's clamp) skip a world-frame round trip.
+
+    Args:
+        robot_state: ``[*b, 9]`` (px, py, vx, vy, radius, gx, gy, v_pref, theta).
+        rel_pos: ``[*b, N, 2]`` obstacle positions minus the robot's (world axes).
+        obs_vel: ``[*b, N, 2]`` world-frame obstacle velocities.
         obs_radius: ``[*b, N]``.
 
     Returns:
@@ -80,7 +104,7 @@ def rotate_joint_state(
     self_state = torch.stack([dg, v_pref, torch.zeros_like(dg), radius, vx, vy], dim=-1)
 
     c, s = cos.unsqueeze(-1), sin.unsqueeze(-1)
-    rel = obs_pos - p.unsqueeze(-2)
+    rel = rel_pos
     px1 = rel[..., 0] * c + rel[..., 1] * s
     py1 = rel[..., 1] * c - rel[..., 0] * s
     vx1 = obs_vel[..., 0] * c + obs_vel[..., 1] * s
@@ -99,8 +123,8 @@ def time_to_collision(
 
     ``rel_pos = p_obstacle - p_robot`` and ``rel_vel = v_obstacle - v_robot``
     (``[..., 2]``), ``radius_sum`` ``[...]``. Solves ``|rel_pos + t rel_vel| =
-    radius_sum`` for the earliest ``t >= 0`` (notes/literature.md Sec. 1.3); the
-    criticality of Crit-LSTM is ``1 / tau``.
+    radius_sum`` for the earliest ``t >= 0``; the criticality of Crit-LSTM
+    (Sec. VI-B) is ``1 / tau``.
     """
     a2 = (rel_vel * rel_vel).sum(-1)
     b = (rel_pos * rel_vel).sum(-1)

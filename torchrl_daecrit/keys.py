@@ -41,6 +41,11 @@ Attacks and defenses keep per-episode state under their own keys (declared in
 their specs), e.g. ``attack_delay_true_pos_history`` -- which also holds ground
 truth and is equally off limits to planners.
 
+Value-net features (``models.features.JointStateFeatures``, robot frame):
+``SELF_STATE`` ``[*b, 6]``, ``JOINT_STATE`` ``[*b, N, 13]`` and ``JOINT_MASK``
+``[*b, N]`` bool -- the rows that are real (``OBS_MASK``) *and* finite (a row with a
+NaN/inf position, velocity or radius is dropped); the value nets read only these.
+
 Per-step outcome flags (``[*b, 1]``), written in ``next``:
 ``SUCCESS``, ``COLLISION``, ``TIMEOUT``, ``D_MIN`` (f32, closest boundary
 distance over the step, +inf without obstacles) and ``EPISODE_TIME`` (s).
@@ -86,6 +91,8 @@ TRUTH_KEYS = (TRUE_POS, TRUE_VEL, TRUE_PREV_POS, TRUE_PREV_VEL)
 #: Indices into ``ROBOT_STATE``.
 RS_PX, RS_PY, RS_VX, RS_VY, RS_RADIUS, RS_GX, RS_GY, RS_VPREF, RS_THETA = range(9)
 
-# Robot-frame features built by the planner (geometry.rotate_joint_state).
-SELF_STATE = "self_state"  # [*b, 6]
-JOINT_STATE = "joint_state"  # [*b, N, 13]
+# Robot-frame value-net features, written by models.features.JointStateFeatures (the one
+# pipeline shared by the planner and the loss; geometry.rotate_relative_joint_state).
+SELF_STATE = "self_state"  # [*b, 6] f32: (dg, v_pref, 0, radius, vx', vy')
+JOINT_STATE = "joint_state"  # [*b, N, 13] f32: self_state ++ the rotated obstacle row
+JOINT_MASK = "joint_mask"  # [*b, N] bool: rows that are real (OBS_MASK) AND finite

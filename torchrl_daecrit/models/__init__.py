@@ -1,11 +1,13 @@
-"""Value networks of the paper and its baselines (DESIGN.md Sec. 5) and the row orderings."""
+"""Value networks of the paper and its baselines (Sec. VI-B; Table IV), their shared
+input pipeline (``features``) and the row orderings."""
 from __future__ import annotations
 
 from .cadrl import CADRLValue, mlp
 from .crit_lstm import CritLSTMValue, SortedLSTMValue
 from .criticality import ORDERINGS, criticality, criticality_order, distance_order
+from .features import MAX_RADIUS, MAX_REL_POS, MAX_SPEED, JointStateFeatures, sanitize_obstacles
 from .lstm_rl import LSTMRLValue
-from .registry import VALUE_NETS, make_value_net
+from .registry import VALUE_NETS, make_value_model, make_value_net
 from .sarl import SARLValue
 
 __all__ = [
@@ -16,6 +18,12 @@ __all__ = [
     "SortedLSTMValue",
     "VALUE_NETS",
     "make_value_net",
+    "make_value_model",
+    "JointStateFeatures",
+    "sanitize_obstacles",
+    "MAX_REL_POS",
+    "MAX_SPEED",
+    "MAX_RADIUS",
     "criticality",
     "criticality_order",
     "distance_order",

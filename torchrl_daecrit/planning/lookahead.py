@@ -8,47 +8,47 @@ For every robot row of the batch and every candidate action ``a`` at once:
    closest approach over the step (``geometry.min_distance_over_step`` with the
    robot's candidate velocity and the obstacle's current velocity, minus the
    radii), goal if ``|p + a dt - g| < radius``, discomfort otherwise;
-3. rotate the propagated state to CrowdNav's 13-D rows
-   (``geometry.rotate_joint_state``) and evaluate the value net ONCE on
-   ``[*b, A]`` candidates;
+3. build ONE TensorDict of the propagated candidate observations ``[*b, A]``
+   (robot-centred: positions relative to the robot's current ``p``) and evaluate
+   the value model on it, ``TensorDictSequential(JointStateFeatures(), value_net)``
+   (``models.make_value_model``): the same features the value loss trains on;
 4. act ``argmax_a R(a) + gamma^(dt v_pref) V(s'_a)``; a candidate that collides
    during the step is terminal, so its value is its reward alone (``V* = 0`` after
    a terminal step, Eq. 12, and exactly the target it is trained on).
    ``mask_collisions=False`` restores CrowdNav's rule, which adds the net's
-   extrapolated value of the overlapping state (measured with the shipped
-   Crit-LSTM on 500 cases: success 0.948 without the mask, 0.968 with it). The
-   goal step is not masked: states past the goal are never trained on and the
-   net's values there hover around 1, so masking the goal makes the robot dither.
+   extrapolated value of the overlapping state (the mask raises the shipped
+   Crit-LSTM's success rate: docs/benchmarks.md). The goal step is not masked:
+   states past the goal are never trained on and the net's values there hover
+   around 1, so masking the goal makes the robot dither.
 
 The policy reads only ``ROBOT_STATE`` and the received ``OBS_*`` keys, never the
 ``TRUE_*`` keys (CrowdNav's ``query_env=true`` would leak the clean state).
 If the robot is already within its radius of its goal it returns stop (index 0).
 
-Robustness of the received obstacle rows: a row with a NaN/inf position,
-velocity or radius is treated as absent (masked out). Finite but huge values are
-clamped: positions relative to the robot to ``+/-MAX_REL_POS`` m per axis,
-velocities to ``+/-MAX_SPEED`` m/s per axis, radii to ``[0, MAX_RADIUS]`` m; all
-outputs then stay finite.
+Robustness of the received obstacle rows (``models.features.sanitize_obstacles``,
+also used for the reward): a row with a NaN/inf position, velocity or radius is
+treated as absent (masked out). Finite but huge values are clamped: positions
+relative to the robot to ``+/-MAX_REL_POS`` m per axis, velocities to
+``+/-MAX_SPEED`` m/s per axis, radii to ``[0, MAX_RADIUS]`` m; all outputs then
+stay finite.
 """
 from __future__ import annotations
 
 import time
 
 import torch
-from tensordict import TensorDictBase
-from tensordict.nn import TensorDictModule, TensorDictModuleBase
+from tensordict import TensorDict, TensorDictBase
+from tensordict.nn import TensorDictModuleBase
 from torch import nn
 
 from .. import keys as K
-from ..geometry import min_distance_over_step, rotate_joint_state
-from ..reward import RewardConfig, step_reward
 from ..actions import holonomic_action_set
+from ..geometry import min_distance_over_step
+from ..models.features import sanitize_obstacles
+from ..models.registry import make_value_model
+from ..reward import RewardConfig, step_reward
 
-__all__ = ["LookaheadPolicy", "MAX_REL_POS", "MAX_SPEED", "MAX_RADIUS"]
-
-MAX_REL_POS = 1e3
-MAX_SPEED = 1e2
-MAX_RADIUS = 1e2
+__all__ = ["LookaheadPolicy"]
 
 
 class LookaheadPolicy(TensorDictModuleBase):
@@ -61,9 +61,10 @@ class LookaheadPolicy(TensorDictModuleBase):
     dropout or batch norm, so its train/eval mode does not change the action.
 
     Args:
-        value_net: a ``TensorDictModule`` from ``models.make_value_net`` (its
-            ``.module`` is called directly) or any ``nn.Module`` with
-            ``forward(self_state [..., 6], rows [..., N, 13], mask [..., N]) -> [..., 1]``.
+        value_net: a ``TensorDictModule`` from ``models.make_value_net``, the
+            model ``models.make_value_model`` built from one, or any ``nn.Module``
+            with ``forward(self_state [..., 6], rows [..., N, 13], mask [..., N]) -> [..., 1]``;
+            the policy evaluates ``make_value_model(value_net)`` (``self.value_model``).
         gamma: discount per second of ``v_pref``-normalised time (0.9).
         dt: step length in seconds (0.25).
         include_stop: 81 actions (True) or the 80-action variant (False; then
@@ -73,9 +74,8 @@ class LookaheadPolicy(TensorDictModuleBase):
         max_batch: ``None`` (default) evaluates all robot rows and actions in ONE
             value-net forward; an int splits the robot rows into groups of at most
             this many (one forward per group, all actions at once). Same actions;
-            on CPU ``max_batch=16`` made SARL and CADRL 1.1-1.7x faster at B = 256
-            with 15 obstacles (smaller working set) and made no difference for the
-            LSTM nets (``docs/planner.md``).
+            a smaller working set, which helps the memory-bound SARL and CADRL at
+            large B (docs/benchmarks.md).
     """
 
     def __init__(
@@ -99,8 +99,7 @@ class LookaheadPolicy(TensorDictModuleBase):
             raise ValueError(f"dt must be > 0 seconds, got {dt}")
         if not isinstance(value_net, nn.Module):
             raise ValueError(f"value_net must be an nn.Module or TensorDictModule, got {type(value_net).__name__}")
-        self.value_net = value_net
-        self._value_fn = value_net.module if isinstance(value_net, TensorDictModule) else value_net
+        self.value_model = make_value_model(value_net)
         self.gamma = float(gamma)
         self.dt = float(dt)
         self.include_stop = bool(include_stop)
@@ -152,18 +151,12 @@ class LookaheadPolicy(TensorDictModuleBase):
         self._check(robot_state, obs_pos, obs_vel, obs_radius, obs_mask)
         dt = self.dt
         dtype = robot_state.dtype
-        zero = torch.zeros((), dtype=dtype, device=robot_state.device)
         p = robot_state[..., K.RS_PX : K.RS_PY + 1]
         radius = robot_state[..., K.RS_RADIUS]
         v_pref = robot_state[..., K.RS_VPREF]
 
         # Received rows: drop the non-finite ones, clamp the huge ones (module docstring).
-        finite = torch.isfinite(obs_pos).all(-1) & torch.isfinite(obs_vel).all(-1) & torch.isfinite(obs_radius)
-        mask = obs_mask.bool() & finite
-        m2 = mask.unsqueeze(-1)
-        rel = torch.where(m2, obs_pos.to(dtype) - p.unsqueeze(-2), zero).clamp(-MAX_REL_POS, MAX_REL_POS)
-        vel = torch.where(m2, obs_vel.to(dtype), zero).clamp(-MAX_SPEED, MAX_SPEED)
-        rad = torch.where(mask, obs_radius.to(dtype), zero).clamp(0.0, MAX_RADIUS)
+        rel, vel, rad, mask = sanitize_obstacles(p, obs_pos, obs_vel, obs_radius, obs_mask)
 
         # Robot-centred frame (the rotation only sees differences): robot at the origin.
         a = self.action_velocities(robot_state)  # [*b, A, 2]
@@ -181,7 +174,7 @@ class LookaheadPolicy(TensorDictModuleBase):
         reached = torch.linalg.vector_norm(goal.unsqueeze(-2) - step, dim=-1) < radius.unsqueeze(-1)
         reward = step_reward(reached, d_min < 0, d_min, dt, self.reward_config).to(dtype)
 
-        # Propagated joint state of every candidate, rotated to the robot frame.
+        # Propagated observation of every candidate, robot-centred, valued by the shared model.
         lead = (*a.shape[:-1],)
         rs = robot_state.unsqueeze(-2).expand(*lead, 9)
         # (p', v', radius, g, v_pref, theta) with p' = a dt and v' = a, relative to p.
@@ -190,11 +183,17 @@ class LookaheadPolicy(TensorDictModuleBase):
         )
         n = rel.shape[-2]
         cand = (*lead, n)
-        obs_next = (rel + vel * dt).unsqueeze(-3).expand(*cand, 2)
-        self_state, rows = rotate_joint_state(
-            robot_next, obs_next, vel.unsqueeze(-3).expand(*cand, 2), rad.unsqueeze(-2).expand(*cand)
+        candidates = TensorDict(
+            {
+                K.ROBOT_STATE: robot_next,
+                K.OBS_POS: (rel + vel * dt).unsqueeze(-3).expand(*cand, 2),
+                K.OBS_VEL: vel.unsqueeze(-3).expand(*cand, 2),
+                K.OBS_RADIUS: rad.unsqueeze(-2).expand(*cand),
+                K.OBS_MASK: mask.unsqueeze(-2).expand(*cand),
+            },
+            batch_size=lead,
         )
-        value = self._value_fn(self_state, rows, mask.unsqueeze(-2).expand(*cand)).squeeze(-1)
+        value = self.value_model(candidates).get(K.STATE_VALUE).squeeze(-1)
         discount = torch.pow(torch.as_tensor(self.gamma, dtype=dtype), dt * v_pref).unsqueeze(-1)
         q = reward + discount * value
         if self.mask_collisions:

@@ -9,35 +9,27 @@ from __future__ import annotations
 
 import torch
 from tensordict import TensorDict, TensorDictBase, TensorDictParams
-from tensordict.nn import TensorDictModule
+from tensordict.nn import TensorDictModule, TensorDictSequential
 from torchrl.objectives import LossModule
 
 from .. import keys as K
-from ..geometry import rotate_joint_state
+from ..models.registry import make_value_model
 
-__all__ = ["ValueLoss", "state_features", "OBS_KEYS", "VALUE_TARGET"]
+__all__ = ["ValueLoss", "OBS_KEYS", "VALUE_TARGET"]
 
 #: The observation keys a transition keeps (the planner's inputs).
 OBS_KEYS = (K.ROBOT_STATE, K.OBS_POS, K.OBS_VEL, K.OBS_RADIUS, K.OBS_MASK)
 VALUE_TARGET = "value_target"
 
 
-def state_features(td: TensorDictBase) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-    """``(self_state, joint rows, mask)`` of the observed state (non-finite rows masked out)."""
-    pos, vel, rad, mask = td[K.OBS_POS], td[K.OBS_VEL], td[K.OBS_RADIUS], td[K.OBS_MASK]
-    ok = mask & torch.isfinite(pos).all(-1) & torch.isfinite(vel).all(-1) & torch.isfinite(rad)
-    rs = td[K.ROBOT_STATE]
-    rel_clamp = lambda x: torch.where(ok.unsqueeze(-1), x, torch.zeros_like(x))  # noqa: E731
-    p = rs[..., None, :2]
-    pos = rel_clamp((pos - p).clamp(-1e3, 1e3)) + p
-    vel = rel_clamp(vel.clamp(-1e2, 1e2))
-    rad = torch.where(ok, rad.clamp(0.0, 1e2), torch.zeros_like(rad))
-    self_state, rows = rotate_joint_state(rs, pos, vel, rad)
-    return self_state, rows, ok
-
-
 class ValueLoss(LossModule):
     """MSE between ``V(s)`` and its target; owns the target network parameters.
+
+    ``V`` is the value model ``models.make_value_model(value_net)``: the features
+    module (``models.features.JointStateFeatures``) then the value net, the same
+    pipeline the lookahead planner evaluates, here on the stored observations
+    (``OBS_KEYS``). The parameters are the value net's (``value_network_params``
+    and ``target_value_network_params``, swapped in for each evaluation).
 
     Args:
         value_net: the ``TensorDictModule`` from ``models.make_value_net``.
@@ -47,16 +39,19 @@ class ValueLoss(LossModule):
     value_network: TensorDictModule
     value_network_params: TensorDictParams
     target_value_network_params: TensorDictParams
+    value_model: TensorDictSequential
 
     def __init__(self, value_net: TensorDictModule, gamma: float = 0.9, dt: float = 0.25, v_pref: float = 1.0):
         super().__init__()
         self.convert_to_functional(value_net, "value_network", create_target_params=True)
+        # Like ``value_network``, kept out of the registered submodules (its weights are the params above).
+        self.__dict__["value_model"] = make_value_model(self.value_network)
         self.discount = float(gamma ** (dt * v_pref))
 
     def _value(self, td: TensorDictBase, params: TensorDictParams) -> torch.Tensor:
-        self_state, rows, mask = state_features(td)
+        """``V(s) [*b, 1]`` of the observations in ``td`` (not modified) under ``params``."""
         with params.to_module(self.value_network, preserve_module_state=False):
-            return self.value_network.module(self_state, rows, mask)
+            return self.value_model(td.select(*OBS_KEYS)).get(K.STATE_VALUE)
 
     def td_target(self, td: TensorDictBase) -> torch.Tensor:
         """``r + discount * (1 - terminated) * V'(s')`` with the target parameters."""
