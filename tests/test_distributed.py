@@ -1,4 +1,5 @@
-"""Sweeps and multi-seed training on Ray (issue 10): same results as local, retries, partial reports.
+"""Sweeps and multi-seed training on Ray (docs/distributed.md): same results as local, retries,
+partial reports, the cell cache and the workers' private weights cache.
 
 The Ray tests share one local runtime with 2 CPUs (module fixture, shut down
 at the end) and are skipped only when ray is not importable (CI installs the
@@ -8,6 +9,8 @@ the cells are tiny (3 cases, 1-3 obstacles, one set per row).
 from __future__ import annotations
 
 import json
+import logging
+import os
 import shutil
 import statistics
 import sys
@@ -16,12 +19,14 @@ from pathlib import Path
 import pytest
 import yaml
 
+from torchrl_daecrit import __version__
 from torchrl_daecrit.cli import main
+from torchrl_daecrit.errors import ConfigError
 from torchrl_daecrit.evaluation.config import EvalConfig
-from torchrl_daecrit.evaluation.executors import CellsFailed, make_cell, run_cells
+from torchrl_daecrit.evaluation.executors import CellsFailed, make_cell, pending_cells, run_cells
 from torchrl_daecrit.evaluation.protocol import TIMING_FIELDS
 from torchrl_daecrit.evaluation.sweep import load_spec, run_sweep, sweep_rows, validate_spec
-from torchrl_daecrit.ray_runtime import MissingExtra, init_kwargs
+from torchrl_daecrit.ray_runtime import MissingExtra, init_kwargs, run_tasks, weights_cache_dir
 from torchrl_daecrit.training.multi_seed import parse_seeds, seed_statistics
 
 REPO = Path(__file__).resolve().parents[1]
@@ -157,6 +162,7 @@ def test_sweep_on_ray_equals_local_bit_for_bit(ray_local, spec_file, tmp_path, m
     assert [p.name for p in cells_a] == [p.name for p in cells_b] and len(cells_a) == 4
     for pa, pb in zip(cells_a, cells_b):
         assert _strip(json.loads(pa.read_text())) == _strip(json.loads(pb.read_text()))
+        assert set(json.loads(pb.read_text())) == set(ex.RESULT_FIELDS)  # what the cell cache checks for
 
 
 @needs_ray
@@ -224,18 +230,20 @@ def test_bad_cluster_flags_fail_fast(spec_file, capsys):
 
 
 @needs_ray
-def test_weights_travel_through_the_object_store(ray_local, ckpt_dir, tmp_path):
-    from torchrl_daecrit.evaluation.executors import file_sha256
-    from torchrl_daecrit.ray_runtime import localize, ship_files
+def test_weights_travel_through_the_object_store(ray_local, ckpt_dir, tmp_path, monkeypatch):
+    from torchrl_daecrit.ray_runtime import localize, ship_files, weights_cache_dir
+    from torchrl_daecrit.resources import file_sha256
     from torchrl_daecrit.training.config import load_recipe
     from torchrl_daecrit.training.multi_seed import _seed_task
 
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "cache"))
     src = ckpt_dir / "crit_lstm.pt"
     sha = file_sha256(src)
     ref = ship_files(ray_local, {sha: str(src)})[sha]
     assert localize(str(src), sha, ref) == str(src)  # the node has the file: used in place
     copy = localize(str(tmp_path / "elsewhere" / "crit_lstm.pt"), sha, ref)  # it does not: a cached copy
     assert copy != str(src) and file_sha256(copy) == sha
+    assert Path(copy) == weights_cache_dir() / f"{sha}.pt"  # in this user's private cache, not a shared /tmp
     cfg = load_recipe(TINY, ["defense.name=dae", f"defense.checkpoint={tmp_path / 'absent.pt'}"])
     with pytest.raises(FileNotFoundError, match="filesystem every node shares"):
         _seed_task(cfg, str(tmp_path / "run"), {"path": str(tmp_path / "absent.pt"), "sha": sha, "ref": ref})
@@ -301,3 +309,108 @@ def test_train_seeds_on_ray_matches_local(ray_local, seeds_local, tmp_path):
     a = json.loads((seeds_local / "seeds.json").read_text())
     b = json.loads((out / "seeds.json").read_text())
     assert a["final_eval"] == b["final_eval"] and a["validation"] == b["validation"]
+
+
+# --------------------------------------------------------------------------- the generic Ray task loop
+def test_run_tasks_rejects_bad_retries():
+    with pytest.raises(ConfigError, match="max_retries=-1 must be an integer >= 0"):
+        run_tasks(print, [()], lambda i, v: None, max_retries=-1)
+
+
+@needs_ray
+def test_run_tasks_collects_results_and_reports_failed_tasks(ray_local, tmp_path):
+    marks = tmp_path / "marks"
+    marks.mkdir()
+
+    def body(x, fail_times):  # pickled by value into the workers
+        from pathlib import Path
+
+        f = Path(marks) / f"{x}"
+        f.write_text(f.read_text() + "x" if f.exists() else "x")
+        if len(f.read_text()) <= fail_times:
+            raise ValueError(f"task {x} fails")
+        return x * 10
+
+    got = {}
+    failures = run_tasks(body, [(0, 0), (1, 1), (2, 5), (3, 0)], got.__setitem__, max_retries=1)
+    assert got == {0: 0, 1: 10, 3: 30}  # task 1 failed once and was retried
+    assert [(i, line) for i, line, _ in failures] == [(2, "ValueError: task 2 fails")]
+    assert "task 2 fails" in failures[0][2]
+    assert {p.name: len(p.read_text()) for p in marks.iterdir()} == {"0": 1, "1": 2, "2": 2, "3": 1}
+
+
+# --------------------------------------------------------------------------- the workers' weights cache
+def test_weights_cache_is_private_to_this_user(tmp_path, monkeypatch):
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "cache"))
+    d = weights_cache_dir()
+    assert d == tmp_path / "cache" / "torchrl-daecrit" / "weights"
+    assert d.is_dir() and (d.stat().st_mode & 0o777) == 0o700 and d.stat().st_uid == os.getuid()
+    assert weights_cache_dir() == d  # an existing private folder is reused
+    os.chmod(d, 0o777)  # group and others may write there: refused
+    with pytest.raises(ConfigError, match="has mode 777: group or others can use it"):
+        weights_cache_dir()
+    os.chmod(d, 0o700)
+    monkeypatch.setattr(os, "getuid", lambda: d.stat().st_uid + 1)  # created by another local user
+    with pytest.raises(ConfigError, match=f"{d}.* is owned by uid"):
+        weights_cache_dir()
+    monkeypatch.undo()
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "other"))
+    (tmp_path / "other" / "torchrl-daecrit").mkdir(parents=True)
+    elsewhere = tmp_path / "theirs"
+    elsewhere.mkdir(mode=0o700)
+    (tmp_path / "other" / "torchrl-daecrit" / "weights").symlink_to(elsewhere)  # a planted symlink: refused
+    with pytest.raises(ConfigError, match="is not a directory"):
+        weights_cache_dir()
+
+
+# --------------------------------------------------------------------------- the cell cache
+@pytest.fixture()
+def orca_cell_run(tmp_path, monkeypatch):
+    """One ORCA cell run once into ``tmp_path/cells``; ``calls`` lists the cells run since.
+
+    ``run_cell`` is replaced by a fake that returns a result of every field, so
+    these tests exercise the cache alone.
+    """
+    import torchrl_daecrit.evaluation.executors as ex
+
+    def fake_run_cell(c, cache=None):
+        calls.append(c)
+        return {"key": ex.cell_key(c), "cell": dict(c), "version": __version__, "metrics": {"success": 1.0},
+                "per_robot": {"success": [1.0]}, "outcomes": ["success"], "nav_times": [9.5], "steps": 40,
+                "episodes": 1, "wall_time_s": 0.1}
+
+    calls: list = []
+    monkeypatch.setattr(ex, "run_cell", fake_run_cell)
+    assert set(fake_run_cell(make_cell(EvalConfig(planner="orca", cases=1), 0))) == set(ex.RESULT_FIELDS)
+    cell = make_cell(EvalConfig(planner="orca", cases=1, obstacles=(1, 2)), 0)
+    cells = tmp_path / "cells"
+    first = run_cells([cell], cells_dir=cells)[0]
+    calls.clear()
+    return cell, cells / f"{first['key']}.json", first, calls
+
+
+def test_a_finished_cell_of_this_version_is_reused(orca_cell_run, caplog):
+    cell, path, first, calls = orca_cell_run
+    with caplog.at_level(logging.WARNING):
+        again = run_cells([cell], cells_dir=path.parent)[0]
+    assert calls == [] and again == first and not caplog.records
+
+
+@pytest.mark.parametrize("damage, reason", [
+    (lambda d: {**d, "version": "0.0.1"}, f"written by torchrl_daecrit '0.0.1', this is '{__version__}'"),
+    (lambda d: {k: v for k, v in d.items() if k != "metrics"}, "not a complete cell result (missing metrics)"),
+    (lambda d: {**d, "cell": {**d["cell"], "cases": 7}}, "holds another cell"),
+    (lambda d: [d], "holds a JSON list, not a cell result object"),
+    (None, "cannot be read as JSON"),
+])
+def test_a_stale_or_malformed_cell_file_is_recomputed_with_a_warning(orca_cell_run, caplog, damage, reason):
+    cell, path, first, calls = orca_cell_run
+    data = json.loads(path.read_text())
+    path.write_text('{"key": "trunc' if damage is None else json.dumps(damage(data)))
+    assert pending_cells([cell], path.parent) == [0]
+    with caplog.at_level(logging.WARNING, logger="torchrl_daecrit.evaluation.executors"):
+        res = run_cells([cell], cells_dir=path.parent)[0]
+    assert len(calls) == 1 and res == first
+    msgs = [r.getMessage() for r in caplog.records]
+    assert len(msgs) == 1 and str(path) in msgs[0] and "recomputed" in msgs[0] and reason in msgs[0]
+    assert json.loads(path.read_text())["version"] == __version__ and pending_cells([cell], path.parent) == []

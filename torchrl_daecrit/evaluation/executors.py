@@ -1,4 +1,4 @@
-"""Evaluation cells and the executors that run them (DESIGN.md Sec. 9).
+"""Evaluation cells and the executors that run them (docs/evaluation.md, docs/distributed.md).
 
 A **cell** is one test set of one configuration: a plain, picklable dict with the
 :class:`~torchrl_daecrit.evaluation.config.EvalConfig` fields (``sets`` left
@@ -9,27 +9,34 @@ test set, a pure function of the cell except for the timing fields.
 :func:`run_cells` runs a list of cells through an executor (``"local"``: a plain
 loop in this process with a progress bar; ``"processes"``: a local process pool,
 one torch thread per worker; ``"ray"``: one Ray task per cell, on a local Ray
-runtime or a cluster, :mod:`.ray_executor`, with the optional ``distributed``
-extra). With ``cells_dir`` every result is
+runtime or a cluster, through :func:`torchrl_daecrit.ray_runtime.run_tasks`,
+with the optional ``distributed`` extra). With ``cells_dir`` every result is
 written atomically to ``cells_dir/<key>.json`` as soon as it is done, and cells
-whose file already exists (same cell) are read back instead of re-run, so an
-interrupted reproduction resumes where it stopped. The key hashes the cell
-without the file paths, so moving the weights does not invalidate results but
-retraining them does. An executor that reports failed cells (``ray``: after
-its retries) makes :func:`run_cells` raise :class:`CellsFailed` once every other
-cell is done and written.
+whose file already exists are read back instead of re-run, so an interrupted
+reproduction resumes where it stopped. The key hashes the cell without the
+file paths, so moving the weights does not invalidate results but retraining
+them does. A file is reused only if it holds this cell, was written by this
+package version (``version``) and has every result field; otherwise the cell
+is recomputed (and the file overwritten) with a warning naming the file and
+the reason, on the ``torchrl_daecrit.evaluation.executors`` logger. An
+executor that reports failed cells (``ray``: after its retries) makes
+:func:`run_cells` raise :class:`CellsFailed` once every other cell is done and
+written.
 """
 from __future__ import annotations
 
 import dataclasses
 import hashlib
 import json
+import logging
 import os
 from pathlib import Path
 from typing import Callable, Iterable
 
 from .. import __version__
 from ..checkpoint_io import atomic_write_json
+from ..errors import ConfigError
+from ..resources import file_sha256
 from .config import EvalConfig
 
 __all__ = [
@@ -37,7 +44,6 @@ __all__ = [
     "CellsFailed",
     "cell_config",
     "cell_key",
-    "file_sha256",
     "make_cell",
     "pending_cells",
     "run_cell",
@@ -48,17 +54,11 @@ __all__ = [
 _NOT_IN_CELL = ("sets", "per_case", "extra")
 #: Cell fields left out of the key (paths: the SHA-256 fields identify the files).
 _PATH_FIELDS = ("checkpoint", "defense_checkpoint")
+#: Fields of every cell result (:func:`run_cell`); a cell file without one of them is recomputed.
+RESULT_FIELDS = ("key", "cell", "version", "metrics", "per_robot", "outcomes", "nav_times", "steps",
+                 "episodes", "wall_time_s")
 
-
-def file_sha256(path: str | os.PathLike | None) -> str | None:
-    """SHA-256 hex digest of a file, or ``None`` for ``None`` or a missing file."""
-    if path is None or not Path(path).is_file():
-        return None
-    h = hashlib.sha256()
-    with open(path, "rb") as fh:
-        for block in iter(lambda: fh.read(1 << 20), b""):
-            h.update(block)
-    return h.hexdigest()
+log = logging.getLogger(__name__)
 
 
 def _defense_file(cfg: EvalConfig) -> Path | None:
@@ -76,7 +76,7 @@ def make_cell(cfg: EvalConfig, set_index: int) -> dict:
     from .planners import planner_checkpoint
 
     if not (isinstance(set_index, int) and not isinstance(set_index, bool) and set_index >= 0):
-        raise ValueError(f"set_index={set_index!r} must be an integer >= 0")
+        raise ConfigError(f"set_index={set_index!r} must be an integer >= 0")
     d = cfg.to_dict()
     for k in _NOT_IN_CELL:
         d.pop(k, None)
@@ -110,7 +110,7 @@ def _check_weights(cell: dict) -> None:
         path = cell.get(path_key)
         want = cell.get(f"{path_key}_sha256")
         if path is not None and want is not None and file_sha256(path) != want:
-            raise ValueError(f"{path_key} {path!r} changed since the cell was made (SHA-256 differs); rebuild the cells")
+            raise ConfigError(f"{path_key} {path!r} changed since the cell was made (SHA-256 differs); rebuild the cells")
 
 
 def run_cell(cell: dict, policy_cache: dict | None = None) -> dict:
@@ -136,20 +136,50 @@ def run_cell(cell: dict, policy_cache: dict | None = None) -> dict:
     return {"key": cell_key(cell), "cell": dict(cell), "version": __version__, **res}
 
 
-def _read_done(cells_dir: Path | None, cell: dict) -> dict | None:
+def stale_reason(data, cell: dict) -> str | None:
+    """Why the content ``data`` of a cell file cannot stand for ``cell``'s result, or ``None`` if it can.
+
+    It must be a JSON object with every :data:`RESULT_FIELDS` field (``metrics``
+    an object), hold this cell (paths aside) and have been written by this
+    package version.
+    """
+    if not isinstance(data, dict):
+        return f"it holds a JSON {type(data).__name__}, not a cell result object"
+    missing = [k for k in RESULT_FIELDS if k not in data]
+    if missing:
+        return f"it is not a complete cell result (missing {', '.join(missing)})"
+    if not isinstance(data["metrics"], dict) or not isinstance(data["cell"], dict):
+        return "its 'metrics' or 'cell' is not a JSON object"
+    if data["version"] != __version__:
+        return f"it was written by torchrl_daecrit {data['version']!r}, this is {__version__!r}"
+    stored = {k: v for k, v in data["cell"].items() if k not in _PATH_FIELDS}
+    if stored != {k: v for k, v in cell.items() if k not in _PATH_FIELDS}:
+        return "it holds another cell (its recorded config differs)"
+    return None
+
+
+def _read_done(cells_dir: Path | None, cell: dict, warn: bool = False) -> dict | None:
+    """The finished result of ``cell`` in ``cells_dir``, or ``None`` (no file, or one not to reuse)."""
     if cells_dir is None:
         return None
     path = Path(cells_dir) / f"{cell_key(cell)}.json"
+    if not path.exists():
+        return None
     try:
         data = json.loads(path.read_text())
-    except (OSError, ValueError):
-        return None
-    stored = {k: v for k, v in data.get("cell", {}).items() if k not in _PATH_FIELDS}
-    return data if stored == {k: v for k, v in cell.items() if k not in _PATH_FIELDS} else None
+    except (OSError, ValueError) as err:
+        reason = f"it cannot be read as JSON ({err})"
+    else:
+        reason = stale_reason(data, cell)
+    if reason is None:
+        return data
+    if warn:
+        log.warning("cell file %s is not reused, the cell is recomputed: %s", path, reason)
+    return None
 
 
 def pending_cells(cells: Iterable[dict], cells_dir: str | os.PathLike | None) -> list[int]:
-    """Indices of the cells that have no finished result in ``cells_dir``."""
+    """Indices of the cells that have no reusable result in ``cells_dir`` (see :func:`stale_reason`)."""
     return [i for i, c in enumerate(cells) if _read_done(None if cells_dir is None else Path(cells_dir), c) is None]
 
 
@@ -200,15 +230,47 @@ def _run_processes(cells: list[dict], on_result: Callable[[int, dict], None], pr
         bar.close()
 
 
+def _ray_cell_task(cell: dict, refs: dict, cell_fn: Callable | None) -> dict:
+    """Body of one Ray task (runs on a worker): the cell with weight paths valid on this node."""
+    import torch
+
+    from ..ray_runtime import localize
+
+    torch.set_num_threads(1)
+    local = dict(cell)
+    for k in _PATH_FIELDS:
+        local[k] = localize(cell.get(k), cell.get(f"{k}_sha256"), refs.get(k))
+    res = (cell_fn or run_cell)(local, _WORKER_CACHE)
+    res["cell"] = dict(cell)  # the driver's paths, whatever this node used
+    return res
+
+
 def _run_ray(cells: list[dict], on_result: Callable[[int, dict], None], progress: bool, desc: str,
-             workers: int | None = None, **options) -> list:
-    """Cells as Ray tasks (:func:`.ray_executor.run_ray`; ray is imported only here)."""
-    from ..ray_runtime import require_ray
+             workers: int | None = None, *, ray_address: str | None = None, max_retries: int = 2,
+             cell_fn: Callable | None = None) -> list[tuple[int, str, str]]:
+    """Cells as Ray tasks (:func:`~torchrl_daecrit.ray_runtime.run_tasks`); returns the failures.
 
-    require_ray()
-    from .ray_executor import run_ray
+    Each task runs :func:`run_cell` (the local executor's code path) on one
+    worker CPU with one torch thread. Weight files travel through the object
+    store (:func:`~torchrl_daecrit.ray_runtime.ship_files`, once per SHA-256),
+    so the workers need no shared filesystem; a result's ``cell`` is always the
+    driver's cell. ``workers``: CPUs of a local runtime started here;
+    ``ray_address``: a running cluster instead; ``cell_fn(cell, cache) ->
+    result`` replaces :func:`run_cell` in the tasks (tests inject failures).
+    """
+    from ..ray_runtime import ensure_ray, run_tasks, ship_files
 
-    return run_ray(cells, on_result, progress, desc, workers, **options)
+    if not isinstance(max_retries, int) or isinstance(max_retries, bool) or max_retries < 0:
+        raise ConfigError(f"max_retries={max_retries!r} must be an integer >= 0")
+    ray = ensure_ray(ray_address, workers)
+    files: dict[str, str] = {}
+    for c in cells:
+        for k in _PATH_FIELDS:
+            if c.get(k) and c.get(f"{k}_sha256"):
+                files.setdefault(c[f"{k}_sha256"], c[k])
+    refs = ship_files(ray, files)
+    args = [(c, {k: refs.get(c.get(f"{k}_sha256")) for k in _PATH_FIELDS}, cell_fn) for c in cells]
+    return run_tasks(_ray_cell_task, args, on_result, max_retries=max_retries, progress=progress, desc=desc)
 
 
 #: name -> ``fn(cells, on_result(i, result), progress, desc, workers, **options)``; each result is
@@ -273,23 +335,24 @@ def run_cells(
             runtime of the ``ray`` executor (default: one per CPU).
         **options: ``ray`` executor only: ``ray_address`` (a cluster's address;
             default a local runtime), ``max_retries`` (default 2) and ``cell_fn``
-            (see :func:`.ray_executor.run_ray`).
+            (``cell_fn(cell, cache) -> result`` run by each task instead of
+            :func:`run_cell`).
 
     Raises:
         CellsFailed: cells that failed after their retries (the others are done).
     """
     if executor not in EXECUTORS:
-        raise ValueError(f"unknown executor {executor!r}; valid: {', '.join(EXECUTORS)}")
+        raise ConfigError(f"unknown executor {executor!r}; valid: {', '.join(EXECUTORS)}")
     unknown = [k for k in options if k not in _RAY_OPTIONS]
     if unknown:
-        raise ValueError(f"unknown run_cells option(s) {unknown}; valid: {', '.join(_RAY_OPTIONS)}")
+        raise ConfigError(f"unknown run_cells option(s) {unknown}; valid: {', '.join(_RAY_OPTIONS)}")
     if executor != "ray":
         given = [k for k, v in options.items() if v is not None]
         if given:
-            raise ValueError(f"{', '.join(given)} only apply to executor='ray', not {executor!r}")
+            raise ConfigError(f"{', '.join(given)} only apply to executor='ray', not {executor!r}")
         options = {}
     folder = None if cells_dir is None else Path(cells_dir)
-    results: list[dict | None] = [_read_done(folder, c) for c in cells]
+    results: list[dict | None] = [_read_done(folder, c, warn=True) for c in cells]
     todo = [i for i, r in enumerate(results) if r is None]
 
     def on_result(j: int, res: dict) -> None:
