@@ -102,6 +102,17 @@ def test_sweep_rows_record_their_weights(tmp_path):
                                             {"planner": None, "defense": _entry(ROOT / "checkpoints" / "dae.pt")}]
 
 
+def test_reproduce_rows_record_their_weights(tmp_path):
+    from torchrl_daecrit.evaluation.reproduce import ReproduceOptions, reproduce
+
+    reproduce("table3", ReproduceOptions(out=tmp_path, quick=True, sets=1, cases=1, progress=False))
+    rows = {r["labels"]["defense"]: r["weights"] for r in json.loads((tmp_path / "table3.json").read_text())["rows"]}
+    ck = ROOT / "checkpoints"
+    assert rows["kalman"] == {"planner": _entry(ck / "crit_lstm.pt"), "defense": _entry(ck / "ssr.pt")}
+    assert rows["delorean"] == {"planner": _entry(ck / "crit_lstm.pt"), "defense": None}
+    assert rows["dae"] == {"planner": _entry(ck / "dae_crit_lstm.pt"), "defense": _entry(ck / "dae.pt")}
+
+
 # --------------------------------------------------------------------------- the wheel, installed elsewhere
 def _copy_source(dest: Path) -> None:
     """The files a wheel build reads, without caches or build outputs of the checkout."""
