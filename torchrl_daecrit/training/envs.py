@@ -2,47 +2,49 @@
 
 The env is the batched :class:`~torchrl_daecrit.envs.crowd.CrowdNavEnv` of the
 recipe's ``env`` keys, with the frozen defense transform of its ``defense`` keys
-in the loop (the DAE-X models are trained with it, Algorithm 1); validation runs
+in the loop (the DAE-X models are trained with it, Algorithm 1), composed by
+the package's one env -> attack -> defense stack
+(:func:`~torchrl_daecrit.evaluation.stack.make_stack`); validation runs
 the evaluation protocol (docs/evaluation.md) on a fixed seeded set with the same
 defense.
 """
 from __future__ import annotations
 
 import torch
-from torchrl.envs import Compose, TransformedEnv
 
 from ..envs.crowd import CrowdNavEnv
 from ..evaluation.config import EvalConfig
+from ..evaluation.stack import make_stack, stack_transforms
 
-__all__ = ["defense_transforms", "make_training_env", "check_defense", "eval_config", "validate"]
+__all__ = ["stack_kwargs", "make_training_env", "check_defense", "eval_config", "validate"]
 
 
-def defense_transforms(cfg: dict) -> list:
-    """The recipe's defense as a list of transforms (empty for ``defense.name: none``)."""
+def stack_kwargs(cfg: dict) -> dict:
+    """:func:`~torchrl_daecrit.evaluation.stack.make_stack` keywords of the recipe: its defense, no attack."""
     d = cfg["defense"]
     if d["name"] == "none":
-        return []
-    from ..defenses.registry import make_defense
-
-    kw = {"checkpoint": d["checkpoint"]} if d["checkpoint"] else {}
+        return {}
+    opts = {"checkpoint": d["checkpoint"]} if d["checkpoint"] else {}
     if d["name"] == "dae":
-        kw["history"] = d["history"]
-    return [make_defense(d["name"], **kw)]
+        opts["history"] = d["history"]
+    return {"defense": d["name"], "defense_options": opts}
 
 
 def check_defense(cfg: dict) -> None:
     """Build the recipe's defense once (its weight file is read and checked) without moving torch's RNG."""
     with torch.random.fork_rng(devices=[]):
-        defense_transforms(cfg)
+        stack_transforms(**stack_kwargs(cfg))
 
 
 def make_training_env(cfg: dict, batch: int, action_mode: str, seed: int):
-    """``batch`` parallel episodes of the recipe's env (seeded training stream ``seed``), defense in the loop."""
+    """``batch`` parallel episodes of the recipe's env (seeded training stream ``seed``), defense in the loop.
+
+    Built through the one env -> attack -> defense stack (``evaluation.stack.make_stack``).
+    """
     e = cfg["env"]
     base = CrowdNavEnv(batch_size=batch, obstacles=tuple(e["obstacles"]), scenario=e["scenario"],
                        robot_visible=e["robot_visible"], action_mode=action_mode, seed=seed)
-    ts = defense_transforms(cfg)
-    return TransformedEnv(base, Compose(*ts)) if ts else base
+    return make_stack(base, **stack_kwargs(cfg))
 
 
 def eval_config(cfg: dict, cases: int, seed: int, obstacles) -> EvalConfig:
