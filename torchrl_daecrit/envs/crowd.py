@@ -41,7 +41,7 @@ from ..errors import ConfigError
 from ..geometry import min_distance_over_step
 from ..actions import holonomic_action_set
 from ..reward import REWARD_FORMS, RewardConfig, step_reward
-from .orca import ObstacleOrca, preferred_velocity
+from .orca import ObstacleOrca, check_orca_backend, preferred_velocity
 from .scenarios import CASE_MODES, SCENARIOS, Scenario, crowdnav_case, training_case
 
 __all__ = ["CrowdNavEnv", "ACTION_MODES", "MAX_OBSTACLES"]
@@ -104,6 +104,9 @@ class CrowdNavEnv(EnvBase):
             case i = 0, 1, ... with legacy seed 1000 + i).
         time_limit, dt: CrowdNav's 25 s and 0.25 s.
         seed: seed of the episode stream (``set_seed`` changes it).
+        orca_backend: the obstacles' ORCA: ``"pyrvo"`` (RVO2 C++, one simulator
+            per row; default) or ``"torch"`` (the same algorithm in float64, all
+            rows at once; see docs/env.md).
 
     Examples:
         >>> env = CrowdNavEnv(batch_size=4, obstacles=(1, 5), seed=0)
@@ -128,7 +131,9 @@ class CrowdNavEnv(EnvBase):
         dt: float = 0.25,
         seed: int | None = None,
         device: str | torch.device = "cpu",
+        orca_backend: str = "pyrvo",
     ):
+        check_orca_backend(orca_backend)
         lo, hi = _as_range(obstacles)
         if lo < 0 or hi < lo:
             raise ConfigError(f"obstacle range ({lo}, {hi}) is invalid: need 0 <= lo <= hi")
@@ -166,7 +171,10 @@ class CrowdNavEnv(EnvBase):
         self._queue: collections.deque[Scenario] = collections.deque()
         self._seed = 0 if seed is None else int(seed)
         self._episode_counter = 0
-        self._orca = ObstacleOrca(batch_size, self.dt)
+        self.orca_backend = orca_backend
+        self._orca = ObstacleOrca(
+            batch_size, self.dt, backend=orca_backend, n_max=self.M, num_robots=self.K if self.robot_visible else 0
+        )
         # Others-index: for robot i, the agents it sees (robots j != i, then obstacles).
         idx = [[j for j in range(self.K) if j != i] + list(range(self.K, self.K + self.M)) for i in range(self.K)]
         self._view_idx = torch.tensor(idx, dtype=torch.long).reshape(self.K, self.N)
@@ -344,9 +352,9 @@ class CrowdNavEnv(EnvBase):
         new_pos_np = self._obs_pos_np.copy()
         new_vel_np = self._obs_vel_np.copy()
         if rows and self.M:
-            pref = preferred_velocity(self._obs_pos, self._obs_goal).tolist()
-            rp = self._robot_pos.tolist() if self.robot_visible else None
-            rv = vel.tolist() if self.robot_visible else None
+            pref = preferred_velocity(self._obs_pos, self._obs_goal)
+            rp = self._robot_pos if self.robot_visible else None
+            rv = vel if self.robot_visible else None
             self._orca.step(rows, pref, rp, rv, new_pos_np, new_vel_np)
 
         # 2. Collision and discomfort along the step (commanded robot velocity,
