@@ -86,7 +86,8 @@ def test_every_flag_has_help_with_its_default_and_fixed_names_have_choices(comma
         assert action.help, f"{command} {flag} has no help"
         if not any(action.default is d for d in (None, False, argparse.SUPPRESS)):
             assert f"(default: {action.default})" in text, f"{command} {flag}: default {action.default!r} not shown"
-        elif action.option_strings and action.nargs != 0 and not action.required:
+        elif (action.option_strings and action.nargs != 0 and not action.required
+              and not isinstance(action, argparse._AppendAction)):  # a repeatable flag's default: none given
             assert "default:" in action.help, f"{command} {flag}: the help does not say what the default is"
         if flag in FIXED_NAMES:
             assert tuple(action.choices) == FIXED_NAMES[flag], flag
@@ -226,6 +227,17 @@ def test_out_of_range_integer_flags_are_one_line_errors(argv, capsys):
     flag = argv[-2]  # the bounded flag comes last
     assert err.startswith(f"daecrit: error: argument {flag}: ") and "is out of range: must be" in err, err
     assert err.count("\n") == 1 and "Traceback" not in err and "Overflow" not in err
+
+
+def test_delay_scale_is_a_bounded_step_count():
+    """``--attack delay --attack-scale 2`` means 2 steps (Delay takes an int; the float 2.0 was refused)."""
+    parse = lambda *a: cli._eval_config(cli.build_parser().parse_args(["evaluate", *a]))  # noqa: E731
+    cfg = parse("--attack", "delay", "--attack-scale", "2")
+    assert cfg.attack_scale == 2 and isinstance(cfg.attack_scale, int)
+    assert isinstance(parse("--attack", "biased", "--attack-scale", "2").attack_scale, float)
+    for bad in ("0", "1e12", str(cli.MAX_DELAY + 1)):
+        with pytest.raises(ConfigError, match=r"--attack-scale .* delay in steps: must be an integer within \[1, 1000\]"):
+            parse("--attack", "delay", "--attack-scale", bad)
 
 
 def test_integer_flags_keep_argparse_wording_for_non_integers(capsys):

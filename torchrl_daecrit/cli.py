@@ -15,6 +15,7 @@ registries) and every subcommand imports its machinery when it runs.
 from __future__ import annotations
 
 import argparse
+import math
 import os
 import sys
 import traceback
@@ -52,6 +53,7 @@ MAX_SETS = 10**4
 MAX_CASES = 10**6
 MAX_SEED = 2**31 - 1  # as the recipes' seeds
 MAX_ROBOTS = 1000
+MAX_DELAY = 1000  # --attack delay --attack-scale: steps (its buffer holds that many positions)
 MAX_WORKERS = 1024
 MAX_RETRIES = 100
 
@@ -121,6 +123,17 @@ def _add_eval_flags(p: argparse.ArgumentParser) -> None:
     p.add_argument("--quiet", action="store_true", help="no progress bars")
 
 
+def _attack_scale(args):
+    """``--attack-scale`` as the attack takes it: delay counts steps (``2`` -> the int 2, at most MAX_DELAY)."""
+    scale = args.attack_scale
+    if args.attack != "delay" or scale is None or not math.isfinite(scale) or scale != int(scale):
+        return scale  # the other attacks take a float; EvalConfig / Delay name what is wrong with the rest
+    if not 1 <= scale <= MAX_DELAY:
+        raise ConfigError(f"--attack-scale {args.attack_scale!r} is the delay in steps: must be an integer "
+                          f"within [1, {MAX_DELAY}]")
+    return int(scale)
+
+
 def _eval_config(args):
     from .evaluation.config import EvalConfig
 
@@ -131,7 +144,7 @@ def _eval_config(args):
         defense_checkpoint=args.defense_checkpoint,
         dae_history=args.dae_history,
         attack=args.attack,
-        attack_scale=args.attack_scale,
+        attack_scale=_attack_scale(args),
         attack_targets=args.attack_targets,
         attack_start=args.attack_start,
         attack_end=args.attack_end,
@@ -172,17 +185,9 @@ def _check_out(flag: str, value: str, kind: str) -> None:
 
 def _input_weights(cfg) -> list[Path]:
     """The weight files an evaluation of ``cfg`` reads: the planner's and the defense's (given or shipped)."""
-    from .evaluation.planners import planner_checkpoint
+    from .evaluation.planners import defense_checkpoint, planner_checkpoint
 
-    files = [planner_checkpoint(cfg)]
-    if cfg.defense_checkpoint is not None:
-        files.append(Path(cfg.defense_checkpoint))
-    elif cfg.defense != "none":
-        from .defenses.registry import SHIPPED_CHECKPOINTS, shipped_checkpoint
-
-        if cfg.defense in SHIPPED_CHECKPOINTS:
-            files.append(shipped_checkpoint(cfg.defense))
-    return [f for f in files if f is not None]
+    return [f for f in (planner_checkpoint(cfg), defense_checkpoint(cfg)) if f is not None]
 
 
 def _check_not_an_input(flag: str, value: str, cfg) -> None:
