@@ -45,20 +45,11 @@ def attack_seed(seed: int, set_index: int) -> int:
     return (seed * 1_000_003 + set_index * 7_919 + 17) % (2**31)
 
 
-def _extra_attacks() -> dict:
-    # attacks/extra.py's held-out attacks until they join attacks.registry.ATTACKS.
-    try:
-        from ..attacks.extra import EXTRA_ATTACKS
-    except ImportError:  # pragma: no cover - extra.py merged away
-        return {}
-    return EXTRA_ATTACKS
-
-
 def attack_names() -> tuple[str, ...]:
-    """Every attack name :func:`build_attack` accepts (the registry's, then held-out ones not in it yet)."""
+    """Every attack name :func:`build_attack` accepts (``attacks.registry.ATTACKS``, held-out ones included)."""
     from ..attacks.registry import ATTACKS
 
-    return tuple(ATTACKS) + tuple(sorted(n for n in _extra_attacks() if n not in ATTACKS))
+    return tuple(ATTACKS)
 
 
 def _constructor_error(err: TypeError, what: str) -> TypeError | ConfigError:
@@ -81,18 +72,10 @@ def build_attack(name: str, options: Mapping[str, Any] | None = None, seed: int 
     opts = dict(options or {})
     if "seed" in opts:
         raise ConfigError(f"attack option 'seed'={opts['seed']!r} is not an option; the stack sets the attack seed")
-    extra = _extra_attacks()
-    if name not in ATTACKS and name not in extra:
+    if name not in ATTACKS:
         raise ConfigError(f"unknown attack {name!r}; valid: {', '.join(attack_names())}")
     try:
-        if name in ATTACKS:
-            return make_attack(name, seed=seed, **opts)
-        if opts.get("scale") is not None:
-            raise ConfigError(f"attack {name!r} takes no scale (got scale={opts['scale']!r}); set its own option")
-        opts.pop("scale", None)
-        from ..attacks.extra import make_extra_attack
-
-        return make_extra_attack(name, seed=seed, **opts)
+        return make_attack(name, seed=seed, **opts)
     except TypeError as err:
         raise _constructor_error(err, f"attack {name!r}") from None
 
