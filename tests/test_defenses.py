@@ -597,3 +597,30 @@ def test_fit_recipe_overrides_and_unknown_keys(tmp_path):
     recipe.write_text("stage: dae\nmodel: kalman\nout: k.pt\n")
     with pytest.raises(ValueError, match="'model'='kalman' is not allowed"):
         load_config(str(recipe))
+
+
+# --------------------------------------------------------------------------- declared keys and state hooks
+class _ReadsTruth(NoDefense):
+    """A buggy defense: reads TRUE_POS without declaring it in oracle_keys."""
+
+    def advance_state(self, inp, state):
+        return inp.get(K.TRUE_POS), inp.mask.clone(), {}
+
+
+class _DeclaresTruth(_ReadsTruth):
+    oracle_keys = (K.TRUE_POS,)
+
+
+def test_defense_reads_only_declared_keys_and_declares_its_writes():
+    env = TransformedEnv(LinearMockCrowd(batch_size=2, n=3), _ReadsTruth())
+    with pytest.raises(KeyError, match="true_obstacle_pos.*not in its in_keys"):
+        env.rollout(2)
+    env = TransformedEnv(LinearMockCrowd(batch_size=2, n=3), _DeclaresTruth())
+    nxt = env.rollout(2)["next"]
+    assert torch.equal(nxt[K.OBS_POS][nxt[K.OBS_MASK]], nxt[K.TRUE_POS][nxt[K.OBS_MASK]])
+    d = make_defense("dae", history="oracle")
+    assert {K.TRUE_PREV_POS, K.TRUE_PREV_VEL} <= set(d.in_keys)
+    assert K.TRUE_PREV_POS not in make_defense("dae", history="recursive").in_keys
+    assert d.out_keys == [K.OBS_POS, K.RECEIVED_POS, K.DEFENSE_ACTIVE, *d.state_keys] and d.in_keys_inv == []
+    specs = d.state_specs(env.observation_spec[K.OBS_POS])
+    assert list(specs) == d.state_keys and specs["dae_prev_recv"].shape == (2, 3, 2)
