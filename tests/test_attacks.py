@@ -32,7 +32,6 @@ from torchrl_daecrit.attacks import (
     PositionAttack,
     Rotation,
     ZeroReplacement,
-    attack_strength,
     dae_training_mixture,
     make_attack,
 )
@@ -496,19 +495,7 @@ def test_history_attacks_refuse_offline_use_without_their_state():
     assert torch.equal(out[K.OBS_POS][out[K.ATTACK_MASK]], step["attack_delay_true_pos_history"][..., -1, :, :][out[K.ATTACK_MASK]])
 
 
-# --------------------------------------------------------------------------- strength and registry
-def test_attack_strength_sum_and_count():
-    td = hand_td(torch.tensor([[[3.0, 4.0], [1.0, 1.0]]]), true_pos=torch.zeros(1, 2, 2))
-    td[K.ATTACK_MASK] = torch.tensor([[True, False]])
-    s, c = attack_strength(td)
-    assert s.item() == 5.0 and c.item() == 1
-    td[K.RECEIVED_POS] = torch.tensor([[[0.0, 2.0], [0.0, 0.0]]])  # a defense rewrote OBS_POS
-    assert attack_strength(td)[0].item() == 2.0
-    td[K.RECEIVED_POS][0, 0, 0] = math.nan
-    s, c = attack_strength(td)
-    assert s.item() == 0.0 and c.item() == 0
-
-
+# --------------------------------------------------------------------------- registry
 def test_registry_and_make_attack():
     paper = {"none", "biased", "percentage", "zero", "delay", "rotation", "physical_removal"}
     assert set(ATTACKS) == paper | {"slow_drift", "freeze", "ghost_offset", "repel"}

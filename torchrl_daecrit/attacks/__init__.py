@@ -7,7 +7,7 @@ any of them; :data:`HELD_OUT` marks those no training mixture may use).
 """
 from __future__ import annotations
 
-from .base import NoAttack, PositionAttack, attack_strength
+from .base import NoAttack, PositionAttack
 from .biased import Biased
 from .context import AttackContext
 from .delay import Delay
@@ -44,7 +44,6 @@ __all__ = [
     "TABLE2_SCALES",
     "TRAINING_ATTACKS",
     "ZeroReplacement",
-    "attack_strength",
     "dae_training_mixture",
     "make_attack",
 ]

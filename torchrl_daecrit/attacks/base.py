@@ -33,7 +33,7 @@ from ..errors import ConfigError
 from .context import AttackContext
 from .schedule import AttackSchedule, Targets, nearest_to_robot
 
-__all__ = ["NoAttack", "PositionAttack", "attack_strength"]
+__all__ = ["NoAttack", "PositionAttack"]
 
 #: What every attack reads (``TRUE_POS`` defaults to ``OBS_POS`` and ``OBS_MASK`` to all True when absent).
 BASE_IN_KEYS = (K.OBS_POS, K.OBS_MASK, K.STEP_COUNT, K.TRUE_POS)
@@ -389,33 +389,3 @@ class NoAttack(PositionAttack):
 
     def corrupt(self, pos, true_pos, ctx):
         return pos, torch.zeros_like(ctx.mask)
-
-
-def attack_strength(
-    td: TensorDictBase, pos_key: str | None = None, mask: str | torch.Tensor = K.ATTACK_MASK
-) -> tuple[torch.Tensor, torch.Tensor]:
-    """Sum and count of ``||p_received - p_true||`` over attacked entries.
-
-    Kept only until its last importer moves to
-    :mod:`torchrl_daecrit.evaluation.metrics` (the one implementation of the
-    strength and correction-error metrics); new code should use that module.
-
-    The paper's attack strength (Sec. VII-C, Table II) is ``sum / count``,
-    aggregated over any number of tensordicts (steps, episodes, sets).
-
-    Args:
-        td: tensordict with ``TRUE_POS``, ``mask_key`` and the received positions.
-        pos_key: received-position key; default ``RECEIVED_POS`` when present (a
-            defense has rewritten ``OBS_POS``), else ``OBS_POS``.
-        mask: entries to average over, a key (default ``ATTACK_MASK``; ``OBS_MASK``
-            averages over all real entries) or a ``[*b, N]`` bool tensor.
-
-    Returns:
-        ``(sum, count)`` as 0-d float64 / int64 tensors; non-finite distances
-        (NaN/inf inputs) are left out of both.
-    """
-    if pos_key is None:
-        pos_key = K.RECEIVED_POS if K.RECEIVED_POS in td.keys() else K.OBS_POS
-    err = torch.linalg.vector_norm(td.get(pos_key).double() - td.get(K.TRUE_POS).double(), dim=-1)
-    sel = (td.get(mask) if isinstance(mask, str) else mask) & torch.isfinite(err)
-    return torch.where(sel, err, torch.zeros_like(err)).sum(), sel.sum()
