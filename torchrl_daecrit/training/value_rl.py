@@ -63,7 +63,7 @@ class ValueTrainer:
         torch.set_num_threads(1)
         torch.manual_seed(cfg["seed"])
         self.learner = Learner(cfg)
-        self.logger = None  # created when the run starts (it writes RUN/tb)
+        self._logger = None  # created on first use, after the run folder is checked (it writes RUN/tb)
         self.state = {"phase": "start", "episodes": 0, "env_episode_counter": 0, "updates": 0, "wall_s": 0.0,
                       "validation": [], "il_counts": None}
 
@@ -74,6 +74,13 @@ class ValueTrainer:
     optim = property(lambda self: self.learner.optim)
     rb = property(lambda self: self.learner.rb)
     explorer = property(lambda self: self.learner.explorer)
+
+    @property
+    def logger(self) -> TensorboardLogger:
+        """The run's TensorBoard logger (``RUN/tb``), created on first use."""
+        if self._logger is None:
+            self._logger = TensorboardLogger(exp_name="tb", log_dir=str(self.run_dir))
+        return self._logger
 
     def validate(self, cases: int, seed: int, obstacles) -> dict:
         return validate(self.value_net, self.cfg, cases, seed, obstacles)
@@ -125,7 +132,6 @@ class ValueTrainer:
         """Run (or resume) every stage; return the final metrics (also in ``metrics.json``)."""
         restored = self._preflight()
         self.dir.open(self.cfg, force=self.force)
-        self.logger = TensorboardLogger(exp_name="tb", log_dir=str(self.run_dir))
         resumed_from = self.state["episodes"] if restored else None
         if self.state["phase"] == "start":
             self._imitation()
