@@ -1,4 +1,4 @@
-"""Determinism (issue 8): same seed -> identical evaluation JSON across two processes.
+"""Determinism: same seed -> identical evaluation JSON across two processes.
 
 Only the wall-clock fields (``evaluation.protocol.TIMING_FIELDS``: ``dec_time``,
 ``wall_time_s``) may differ; docs/reliability.md lists what is nondeterministic.
@@ -15,7 +15,7 @@ import torch
 
 from torchrl_daecrit.evaluation.protocol import TIMING_FIELDS
 from torchrl_daecrit.models.registry import make_value_net
-from torchrl_daecrit.training.checkpoints import save_planner
+from torchrl_daecrit.models.checkpoints import save_planner
 
 
 def _strip(result: dict) -> dict:

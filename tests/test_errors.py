@@ -16,7 +16,8 @@ from torchrl_daecrit.cli import main
 from torchrl_daecrit.evaluation.config import EvalConfig
 from torchrl_daecrit.models.registry import make_value_net
 from torchrl_daecrit.training import config as tcfg
-from torchrl_daecrit.training.checkpoints import load_planner, load_planner_into, load_train_state, save_planner
+from torchrl_daecrit.models.checkpoints import load_planner, load_planner_into, save_planner
+from torchrl_daecrit.training.checkpoints import load_train_state
 
 ROOT = Path(__file__).resolve().parents[1]
 TINY = ROOT / "recipes" / "tiny.yaml"

@@ -32,7 +32,7 @@ __all__ = ["main", "build_parser"]
 PLANNERS = ("orca", "crit_lstm", "lstm_rl", "sarl", "cadrl")
 #: defenses.registry.DEFENSE_NAMES
 DEFENSES = ("none", "dae", "kalman", "ssr", "pid_piper", "delorean", "deployable")
-#: attacks.registry.ATTACKS (the Sec. VII attacks and the held-out ones of attacks.extra)
+#: attacks.registry.ATTACKS (the Sec. VII attacks and the held-out ones, attacks.registry.HELD_OUT)
 ATTACKS = ("none", "biased", "percentage", "zero", "delay", "rotation", "physical_removal",
            "slow_drift", "freeze", "ghost_offset", "repel")
 #: evaluation.config.DAE_HISTORIES
@@ -111,6 +111,10 @@ def _add_eval_flags(p: argparse.ArgumentParser) -> None:
     p.add_argument("--attack-end", type=_int_flag(MAX_STEP), default=None,
                    help="last attacked step, inclusive (default: until the episode ends)")
     p.add_argument("--attack-probability", type=float, default=1.0, help="per-episode probability of the attack")
+    p.add_argument("--attack-option", action="append", default=None, metavar="KEY=VALUE",
+                   help="further attack constructor option, value parsed as YAML (repeatable; e.g. copy_velocity=true)")
+    p.add_argument("--defense-option", action="append", default=None, metavar="KEY=VALUE",
+                   help="further defense constructor option, value parsed as YAML (repeatable; e.g. Q=0.05)")
     p.add_argument("--obstacles", default="1-10", help="LO-HI obstacle count per case (or N)")
     p.add_argument("--scenario", default="circle_crossing", choices=SCENARIOS, help="the scene layout")
     p.add_argument("--robots", type=_int_flag(MAX_ROBOTS), default=1, help="learned robots per scene (Algorithm 2)")
@@ -135,7 +139,7 @@ def _attack_scale(args):
 
 
 def _eval_config(args):
-    from .evaluation.config import EvalConfig
+    from .evaluation.config import EvalConfig, parse_options
 
     return EvalConfig(
         planner=args.planner,
@@ -149,6 +153,8 @@ def _eval_config(args):
         attack_start=args.attack_start,
         attack_end=args.attack_end,
         attack_probability=args.attack_probability,
+        attack_options=parse_options(getattr(args, "attack_option", None), "--attack-option"),
+        defense_options=parse_options(getattr(args, "defense_option", None), "--defense-option"),
         obstacles=args.obstacles,
         scenario=args.scenario,
         robots=args.robots,

@@ -1,4 +1,4 @@
-"""One-command reproduction of Tables I-IV and Figs. 6-7 (Sec. VII-B..E; DESIGN.md Sec. 9).
+"""One-command reproduction of Tables I-IV and Figs. 6-7 (Sec. VII-B..E; docs/design.md §9).
 
 Each table is a list of rows in the paper's order; each row an
 :class:`~torchrl_daecrit.evaluation.config.EvalConfig` run on ``sets`` test sets
@@ -38,8 +38,9 @@ from .config import DAE_HISTORIES, EvalConfig
 from ..checkpoint_io import atomic_write_json
 from ..errors import ConfigError
 from ..provenance import git_commit
-from .executors import file_sha256, make_cell, pending_cells, run_cells
-from .planners import CHECKPOINT_DIR
+from .executors import make_cell, pending_cells, run_cells
+from ..resources import file_sha256, shipped_dir
+from .planners import weights_record
 from .tables import BUILDERS, PAPER_TABLE1, Table, summarize
 
 __all__ = [
@@ -118,12 +119,8 @@ class ReproduceOptions:
 
     def __post_init__(self):
         self.out = Path(self.out)
-        self.checkpoint_dir = Path(self.checkpoint_dir) if self.checkpoint_dir is not None else CHECKPOINT_DIR
-        if self.defense_dir is None:
-            from ..defenses.registry import CHECKPOINT_DIR as DEFENSE_DIR
-
-            self.defense_dir = DEFENSE_DIR
-        self.defense_dir = Path(self.defense_dir)
+        self.checkpoint_dir = Path(self.checkpoint_dir) if self.checkpoint_dir is not None else shipped_dir("checkpoints")
+        self.defense_dir = Path(self.defense_dir) if self.defense_dir is not None else shipped_dir("checkpoints")
         if self.dae_history not in DAE_HISTORIES:
             raise ConfigError(f"dae_history={self.dae_history!r} is not allowed; valid: {', '.join(DAE_HISTORIES)}")
         from .executors import EXECUTORS
@@ -251,7 +248,7 @@ def _trained_with(path: str) -> str:
     """What the planner checkpoint says it was trained with (for the notes)."""
     try:
         from ..checkpoint_io import checked_load
-        from ..training.checkpoints import PLANNER_SCHEMA, VERSION
+        from ..models.checkpoints import PLANNER_SCHEMA, VERSION
 
         payload = checked_load(path, PLANNER_SCHEMA, VERSION, required=("config",))
     except Exception as err:  # noqa: BLE001 - only a note; loading proper reports errors
@@ -334,7 +331,8 @@ def _write_table(name: str, opts: ReproduceOptions, table: Table, rows, summarie
     csv_path.write_text(table.to_csv())
     atomic_write_json(js, {**_meta(name, opts, stats), "table": table.to_dict(),
                        "rows": [{"id": r["id"], "labels": r["labels"], "config": {**r["config"], "obstacles": list(r["config"]["obstacles"])},
-                                 "summary": s} for r, s in zip(rows, summaries)]})
+                                 "weights": weights_record(EvalConfig(**r["config"])), "summary": s}
+                                for r, s in zip(rows, summaries)]})
     return {"markdown": str(md), "csv": str(csv_path), "json": str(js), "table": table}
 
 

@@ -1,4 +1,4 @@
-"""Significance tests over per-set success rates (Table II, Sec. VII-C; notes/literature.md Sec. 4.4).
+"""Significance tests over per-set success rates (Table II, Sec. VII-C; docs/design.md §9).
 
 The paper's "t-test for equal means" is reproduced (5 of its 6 p-values) by the
 Student two-sample test with pooled variance, two-sided, over the 15 per-set

@@ -1,4 +1,4 @@
-"""``daecrit sweep SPEC.yaml``: a user-defined evaluation grid, run as cells (issue 10).
+"""``daecrit sweep SPEC.yaml``: a user-defined evaluation grid, run as cells (docs/distributed.md).
 
 A spec lists the axes of a grid; every combination (planner x defense x attack
 x obstacle range x test seed, in that order) is one row, run on ``sets`` test

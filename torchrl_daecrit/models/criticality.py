@@ -1,7 +1,7 @@
 """Orderings of the obstacle rows fed to the recurrent value nets (Alg. 1, l. 24-25).
 
 Crit-LSTM sorts the obstacles by *collision criticality* (ref. [9];
-notes/literature.md Sec. 1.3): the constant-velocity time to collision ``tau``
+docs/design.md §4): the constant-velocity time to collision ``tau``
 between the robot (moving with its candidate velocity) and each propagated
 obstacle, criticality ``1 / tau``, ascending, so the most critical obstacle is the
 LAST input of the LSTM. Ties (in particular "no collision predicted", criticality
