@@ -332,9 +332,15 @@ def test_sanitize_obstacles_masks_zeroes_and_clamps():
     mask = torch.tensor([[True, True, True, True, True]])
     rel, v, r, m = sanitize_obstacles(p, pos, vel, rad, mask)
     assert m.tolist() == [[True, False, True, False, True]]
-    assert rel.tolist() == [[[1.0, 1.0], [0.0, 0.0], [MAX_REL_POS, -MAX_REL_POS], [0.0, 0.0], [0.0, -1.0]]]
+    # Dropped rows are zeroed in the world frame: relative position -p.
+    assert rel.tolist() == [[[1.0, 1.0], [-1.0, -2.0], [MAX_REL_POS, -MAX_REL_POS], [-1.0, -2.0], [0.0, -1.0]]]
     assert v.tolist() == [[[0.5, 0.5], [0.0, 0.0], [MAX_SPEED, -MAX_SPEED], [0.0, 0.0], [0.0, 0.0]]]
     assert r.tolist() == [[0.5, 0.0, MAX_RADIUS, 0.0, 0.0]]
     # Padding rows are dropped whatever they hold.
     _, _, _, m = sanitize_obstacles(p, pos, vel, rad, torch.zeros_like(mask))
     assert not m.any()
+    # Rows broadcast over a batch dim (the planner's candidates) give the values of the full tensors.
+    big_p = torch.randn(3, 7, 2, generator=torch.Generator().manual_seed(8))
+    ex = [t.unsqueeze(0).expand(3, 7, *t.shape) for t in (pos[0], vel[0], rad[0], mask[0])]
+    for got, want in zip(sanitize_obstacles(big_p, *ex), sanitize_obstacles(big_p, *(t.contiguous() for t in ex))):
+        assert got.shape == want.shape and torch.equal(got, want)

@@ -12,7 +12,8 @@ Robustness of the obstacle rows: a row with a NaN/inf position, velocity or
 radius is treated as absent (``JOINT_MASK`` False). Finite but huge values are
 clamped: positions relative to the robot to ``+/-MAX_REL_POS`` m per axis,
 velocities to ``+/-MAX_SPEED`` m/s per axis, radii to ``[0, MAX_RADIUS]`` m, so
-every feature stays finite. Absent and padding rows are zero before the rotation.
+every feature stays finite. Absent and padding rows are zeroed (``JOINT_MASK``
+marks them; the value nets ignore their contents).
 """
 from __future__ import annotations
 
@@ -42,10 +43,13 @@ def sanitize_obstacles(
 ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
     """Robot-relative, finite obstacle rows: ``(rel_pos, vel, radius, mask)``.
 
-    ``mask = obs_mask & finite(row)``; the rows outside ``mask`` are zeroed, then
-    ``rel_pos = obs_pos - robot_pos`` is clamped to ``+/-MAX_REL_POS``, ``vel`` to
-    ``+/-MAX_SPEED`` and ``radius`` to ``[0, MAX_RADIUS]``. Everything is cast to
-    ``robot_pos``'s dtype.
+    ``mask = obs_mask & finite(row)``; the rows outside ``mask`` are zeroed (world
+    position, velocity, radius), then ``rel_pos = obs_pos - robot_pos`` is clamped to
+    ``+/-MAX_REL_POS``, ``vel`` to ``+/-MAX_SPEED`` and ``radius`` to ``[0, MAX_RADIUS]``.
+    A dropped row thus holds ``rel_pos = -robot_pos`` (clamped), zero velocity and
+    radius: finite, and ignored by every consumer (``mask``). Everything is cast to
+    ``robot_pos``'s dtype. Leading dims along which all inputs are ``expand``-ed
+    views (the planner's candidates) are computed once; the values are the same.
 
     Args:
         robot_pos: ``[*b, 2]`` the robot's position.
@@ -54,13 +58,40 @@ def sanitize_obstacles(
     """
     dtype = robot_pos.dtype
     zero = torch.zeros((), dtype=dtype, device=robot_pos.device)
-    finite = torch.isfinite(obs_pos).all(-1) & torch.isfinite(obs_vel).all(-1) & torch.isfinite(obs_radius)
-    mask = obs_mask.bool() & finite
+    lead = obs_mask.shape
+    # Leading dims that the inputs only broadcast (``expand``-ed, e.g. the planner's candidates) are
+    # computed once and broadcast back: the same values, without A copies of the same rows.
+    keep = _unexpanded_dims(lead, obs_pos, obs_vel, obs_radius, obs_mask)
+    pos, vel, rad, mask = (_narrow(t, keep) for t in (obs_pos, obs_vel, obs_radius, obs_mask))
+    # x * 0 is (+-)0 for a finite x and NaN for NaN/inf, so a row is finite iff its probe is 0 (exact:
+    # no overflow for huge finite values, and fewer kernels than isfinite per tensor).
+    probe = (pos * 0).sum(-1) + (vel * 0).sum(-1) + rad * 0
+    mask = mask.bool() & (probe == 0)
     m2 = mask.unsqueeze(-1)
-    rel = torch.where(m2, obs_pos.to(dtype) - robot_pos.unsqueeze(-2), zero).clamp(-MAX_REL_POS, MAX_REL_POS)
-    vel = torch.where(m2, obs_vel.to(dtype), zero).clamp(-MAX_SPEED, MAX_SPEED)
-    rad = torch.where(mask, obs_radius.to(dtype), zero).clamp(0.0, MAX_RADIUS)
-    return rel, vel, rad, mask
+    # Zero the dropped rows' world positions, then subtract the robot's (the only full-size step).
+    pos = torch.where(m2, pos.to(dtype), zero)
+    rel = (pos - robot_pos.unsqueeze(-2)).clamp(-MAX_REL_POS, MAX_REL_POS)
+    vel = torch.where(m2, vel.to(dtype), zero).clamp(-MAX_SPEED, MAX_SPEED)
+    rad = torch.where(mask, rad.to(dtype), zero).clamp(0.0, MAX_RADIUS)
+    return rel, vel.expand(*lead, 2), rad.expand(lead), mask.expand(lead)
+
+
+def _unexpanded_dims(lead: torch.Size, *tensors: torch.Tensor) -> list[bool]:
+    """Per leading dim of ``lead`` (the ``[*b, N]`` of the rows): False where every tensor has stride 0."""
+    n = len(lead) - 1  # the batch dims ``*b`` (the row dim N is always kept)
+    if 0 not in tensors[0].stride()[:n]:
+        return [True] * (n + 1)  # not expanded: nothing to share
+    return [
+        not (lead[i] > 1 and all(t.dim() > i and t.shape[i] == lead[i] and t.stride(i) == 0 for t in tensors))
+        for i in range(n)
+    ] + [True]
+
+
+def _narrow(t: torch.Tensor, keep: list[bool]) -> torch.Tensor:
+    """``t`` with the dims not in ``keep`` reduced to size 1 (they broadcast back)."""
+    if all(keep):
+        return t
+    return t[tuple(slice(None) if k else slice(0, 1) for k in keep)]
 
 
 class JointStateFeatures(TensorDictModuleBase):
