@@ -3,8 +3,8 @@
 ``LSTM(13 -> 50)`` with ``h0 = c0 = 0`` over the obstacle rows sorted by collision
 criticality (most critical last, ``models.criticality``), then the MLP
 ``[self 6 ++ h 50] -> 150 -> 100 -> 100 -> 1`` (ReLU). This is CrowdNav's
-LSTM-RL network (``ValueNetwork1``) with another sort key (notes/literature.md
-Sec. 1.2); ``SortedLSTMValue`` takes the key as an argument and ``LSTMRLValue``
+LSTM-RL network (``ValueNetwork1``) with another sort key (docs/design.md
+§4-5); ``SortedLSTMValue`` takes the key as an argument and ``LSTMRLValue``
 (``lstm_rl.py``) is the distance-ordered variant.
 
 Masking: the ordering puts the real rows first and the padding rows after them;
@@ -35,8 +35,7 @@ class SortedLSTMValue(nn.Module):
         hidden: LSTM hidden size (50).
         dims: MLP sizes after ``[self_state, h]`` (150, 100, 100, 1).
         chunk: the LSTM kernel runs over at most this many sequences at a time
-            (same result; keeps the working set in cache: ~1.4x faster on CPU at
-            256 x 81 candidates).
+            (same result; keeps the working set in cache, docs/benchmarks.md).
     """
 
     def __init__(
