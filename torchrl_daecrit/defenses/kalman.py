@@ -8,10 +8,9 @@ noise R (filterpy's Joseph-form covariance update). Output p̂_t = x.
 Defaults: F = I, B = [dt I | 0] (kinematics) until an SSR model is given
 (``KalmanDefense.from_ssr``). **Calibration, not a paper setting:** Q = 0.07 I,
 R = I, P0 = 0.01 I. With R = I (the variance of the N(0, I) attack per axis),
-Q ≈ 0.05–0.07 I reproduces the paper's KF correction error 0.417
-(docs/defenses.md; on our simulator Q = 0.07 gives ≈0.40, see
-docs/defenses.md); the principled Q (the sys-id residual covariance, ≈2e-4 I)
-would filter far more strongly.
+Q ≈ 0.05–0.07 I reproduces the paper's KF correction error 0.417 (our
+simulator's value: docs/benchmarks.md, docs/defenses.md); the principled Q (the
+sys-id residual covariance, ≈2e-4 I) would filter far more strongly.
 
 Two backends over the same tensordict state (``kf_mean`` ``[*b, N, 2]`` and
 ``kf_cov`` ``[*b, N, 2, 2]``, float64): ``"torch"`` (batched, default) and
