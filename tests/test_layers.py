@@ -5,7 +5,7 @@ with :mod:`ast` (module-level, function-level and ``TYPE_CHECKING`` imports,
 relative and absolute), and each module is mapped to a layer:
 
     core: the package root and the top-level modules of :data:`CORE`
-    -> envs, attacks, defenses, models, planning (siblings)
+    -> envs, attacks, sensing, defenses, models, planning (siblings)
     -> evaluation, viz
     -> training
     -> cli
@@ -29,7 +29,7 @@ PKG_DIR = Path(__file__).resolve().parents[1] / PKG
 CORE = frozenset({"actions", "checkpoint_io", "errors", "geometry", "gym_registration", "keys",
                   "provenance", "ray_runtime", "resources", "reward"})
 #: Layer of every group (a subpackage, ``cli`` or ``core``).
-LAYERS = {"core": 0, "envs": 1, "attacks": 1, "defenses": 1, "models": 1, "planning": 1,
+LAYERS = {"core": 0, "envs": 1, "attacks": 1, "sensing": 1, "defenses": 1, "models": 1, "planning": 1,
           "evaluation": 2, "viz": 2, "training": 3, "cli": 4}
 #: ``(importer, imported)`` groups of one layer that may import each other, in that direction.
 #: Kept minimal: every pair listed here must be in use (test_allowed_same_layer_pairs_are_used).

@@ -11,7 +11,9 @@ partial reset keeps the state of the rows that were not reset.
 
 The cases are :data:`CASES` (id -> zero-argument factory): every attack of the
 registry (and a few variants with per-episode state), every defense of the
-defense registry with the shipped checkpoints, and the DAE's three histories.
+defense registry with the shipped checkpoints, the DAE's three histories and
+every sensing transform (a missing detection is NaN where ``OBS_DETECTED`` is
+False: outputs are compared NaN for NaN, and finite where detected).
 A new transform joins with one line, e.g.::
 
     CASES["sensing_noise"] = lambda: SensingNoise(sigma=0.1, seed=0)
@@ -45,6 +47,7 @@ from torchrl_daecrit import keys as K
 from torchrl_daecrit.attacks import ATTACKS, Delay, dae_training_mixture, make_attack
 from torchrl_daecrit.defenses import DEFENSE_NAMES, make_defense
 from torchrl_daecrit.errors import ConfigError
+from torchrl_daecrit.sensing import Dropout, GaussianNoise, Latency, RangeLimit, VelocityBias, make_sensing
 
 __all__ = ["CASES", "PARALLEL_CASES", "TransformContract", "mock_env"]
 
@@ -61,6 +64,12 @@ CASES: dict[str, Callable[[], Transform]] = {
     "attack_mixture_per_episode": lambda: dae_training_mixture(seed=0, per="episode"),
     **{f"defense_{n}": (lambda n=n: make_defense(n)) for n in DEFENSE_NAMES if n != "dae"},
     **{f"defense_dae_{h}": (lambda h=h: make_defense("dae", history=h)) for h in ("oracle", "received", "recursive")},
+    "sensing_noise": lambda: GaussianNoise(sigma_pos=0.1, sigma_vel=0.1, seed=0),
+    "sensing_velocity_bias": lambda: VelocityBias(0.2, seed=0),
+    "sensing_dropout": lambda: Dropout(0.3, seed=0),
+    "sensing_latency2": lambda: Latency(2, seed=0),
+    "sensing_range": lambda: RangeLimit(5.0, seed=0),
+    "sensing_mixture": lambda: make_sensing(["ideal", "lidar", "broadcast"], seed=0)[0],
 }
 
 #: The cases whose ParallelEnv checks run by default (one stateful attack, one learned defense).
@@ -112,8 +121,9 @@ def _assert_same(a: TensorDictBase, b: TensorDictBase, keys) -> None:
     for k in keys:
         va, vb = a.get(k, None), b.get(k, None)
         assert (va is None) == (vb is None), k
-        if va is not None:
-            assert torch.equal(va, vb), k
+        if va is not None:  # NaN (a missing detection) equals NaN
+            assert torch.equal(va, vb) or (va.is_floating_point() and va.shape == vb.shape and torch.allclose(
+                va, vb, rtol=0, atol=0, equal_nan=True)), k
 
 
 class TransformContract:
@@ -177,7 +187,9 @@ class TransformContract:
         plain = mock_env().rollout(5, _still, break_when_any_done=False)
         for k in (K.ROBOT_STATE, *K.TRUTH_KEYS):  # the world is the one without the transform
             assert torch.equal(td["next", k], plain["next", k]), k
-        assert td[K.OBS_POS].isfinite().all() and td["next", K.OBS_POS].isfinite().all()
+        for obs in (td, td["next"]):  # finite wherever a measurement exists
+            detected = obs.get(K.OBS_DETECTED, torch.ones_like(obs[K.OBS_MASK]))
+            assert (obs[K.OBS_POS].isfinite().all(-1) | ~detected).all()
 
     def test_partial_reset_keeps_untouched_rows(self, factory):
         env = _transformed_mock(factory)()

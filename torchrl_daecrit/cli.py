@@ -45,6 +45,10 @@ CASE_MODES = ("ours", "crowdnav")
 EXPERIMENTS = ("table1", "table2", "table3", "table4", "fig6", "fig7", "all")
 #: evaluation.executors.EXECUTORS
 EXECUTORS = ("local", "processes", "ray")
+#: sensing.PRESETS (docs/sensing.md)
+SENSING = ("ideal", "lidar", "radar", "broadcast")
+_SENSING_HELP = ("sensing preset applied before the attack (docs/sensing.md): ideal = exact observations, "
+                 "lidar, radar or broadcast")
 
 # Upper bounds of the integer flags (lower bounds are checked where the value is used, with
 # messages naming the field): beyond them a value is a typo, and huge ones overflowed in torch.
@@ -115,6 +119,7 @@ def _add_eval_flags(p: argparse.ArgumentParser) -> None:
                    help="further attack constructor option, value parsed as YAML (repeatable; e.g. copy_velocity=true)")
     p.add_argument("--defense-option", action="append", default=None, metavar="KEY=VALUE",
                    help="further defense constructor option, value parsed as YAML (repeatable; e.g. Q=0.05)")
+    p.add_argument("--sensing", default="ideal", choices=SENSING, help=_SENSING_HELP)
     p.add_argument("--obstacles", default="1-10", help="LO-HI obstacle count per case (or N)")
     p.add_argument("--scenario", default="circle_crossing", choices=SCENARIOS, help="the scene layout")
     p.add_argument("--robots", type=_int_flag(MAX_ROBOTS), default=1, help="learned robots per scene (Algorithm 2)")
@@ -164,6 +169,7 @@ def _eval_config(args):
         robot_visible=args.robot_visible,
         case_mode=args.case_mode,
         per_case=getattr(args, "per_case", False),
+        sensing=args.sensing,
     )
 
 
@@ -391,11 +397,14 @@ def cmd_reproduce(args) -> int:
         ("sets", args.sets), ("cases", args.cases)) if v is not None]
     if args.dae_history != "oracle":
         flags.append(f"--dae-history {args.dae_history}")
+    if args.sensing != "ideal":
+        flags.append(f"--sensing {args.sensing}")
     command = " ".join(["daecrit reproduce", args.experiment, *(["--quick"] if args.quick else []), *flags,
                         f"--out {args.out}"])
     opts = ReproduceOptions(
         out=Path(args.out), quick=args.quick, checkpoint_dir=args.checkpoint_dir, defense_dir=args.defense_dir,
-        dae_history=args.dae_history, seed=args.seed, sets=args.sets, cases=args.cases, executor=args.executor,
+        dae_history=args.dae_history, sensing=args.sensing, seed=args.seed, sets=args.sets, cases=args.cases,
+        executor=args.executor,
         workers=args.workers, ray_address=args.ray_address, max_retries=args.max_retries,
         progress=not args.quiet, command=command,
     )
@@ -429,13 +438,18 @@ def cmd_reproduce(args) -> int:
 def cmd_sweep(args) -> int:
     """``daecrit sweep SPEC.yaml [--out DIR] [--executor local|processes|ray]``: a user grid, per-row statistics."""
     from .evaluation.executors import CellsFailed
-    from .evaluation.sweep import load_spec, run_sweep
+    from .evaluation.sweep import load_spec, run_sweep, validate_spec
 
     _check_ray_flags(args, ("local", "processes", "ray"))
     spec = load_spec(args.spec)  # every spec error before any work
+    if args.sensing is not None:
+        if "sensing" in spec:
+            raise ConfigError(f"--sensing {args.sensing} and the spec's sensing: {spec['sensing']!r} both set the "
+                              "sensing; give one")
+        spec = validate_spec({**spec, "sensing": args.sensing})
     out = Path(args.out) if args.out else Path("out") / f"sweep_{Path(args.spec).stem}"
     _check_out("--out", str(out), "dir")
-    command = f"daecrit sweep {args.spec} --out {out}"
+    command = f"daecrit sweep {args.spec}" + (f" --sensing {args.sensing}" if args.sensing else "") + f" --out {out}"
     opts = {"ray_address": args.ray_address, "max_retries": args.max_retries} if args.executor == "ray" else {}
     try:
         res = run_sweep(spec, out, executor=args.executor, workers=args.workers, progress=not args.quiet,
@@ -516,6 +530,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--defense-dir", default=None, help="folder of dae.pt, ssr.pt, pid_piper.pt (default: checkpoints/)")
     p.add_argument("--dae-history", default="oracle", choices=DAE_HISTORIES,
                    help="DAE history mode: oracle (the paper), recursive, received")
+    p.add_argument("--sensing", default="ideal", choices=SENSING, help=_SENSING_HELP + " (every row)")
     p.add_argument("--seed", type=_int_flag(MAX_SEED), default=0, help="test-set seed")
     p.add_argument("--sets", type=_int_flag(MAX_SETS), default=None,
                    help="override the number of test sets of every table (default: the paper's, fewer with --quick)")
@@ -530,6 +545,8 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("sweep", help="a grid from a YAML spec (planners x defenses x attacks x obstacles x seeds)")
     p.add_argument("spec", help="SPEC.yaml (see docs/distributed.md)")
     p.add_argument("--out", default=None, help="output folder, cells reused (default: out/sweep_<spec name>)")
+    p.add_argument("--sensing", default=None, choices=SENSING,
+                   help=_SENSING_HELP + " (every row; default: the spec's sensing:, else ideal)")
     _add_executor_flags(p, EXECUTORS, "how cells run: local, processes or ray",
                         "processes of --executor processes, CPUs of the local Ray runtime (default: all)")
     p.add_argument("--quiet", action="store_true", help="no progress bars")

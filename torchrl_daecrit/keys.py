@@ -20,6 +20,11 @@ key                    shape / dtype    meaning
 ``OBS_RADIUS``         ``[*b, N]``      radii
 ``OBS_MASK``           ``[*b, N]`` bool True for real agents, False for padding rows
 ``STEP_COUNT``         ``[*b, 1]`` i64  index t of this observation (0 at reset)
+``OBS_DETECTED``       ``[*b, N]`` bool True where a measurement exists at this step;
+                                        written only by the sensing transforms that
+                                        drop entries (dropout, range; a missing
+                                        entry is NaN in OBS_POS/OBS_VEL, not zero);
+                                        absent: every real row is measured
 =====================  ===============  ==========================================
 
 Ground truth -- written by the env for attacks, oracle defenses and metrics.
@@ -58,6 +63,7 @@ OBS_VEL = "obstacle_vel"
 OBS_RADIUS = "obstacle_radius"
 OBS_MASK = "obstacle_mask"
 STEP_COUNT = "step_count"
+OBS_DETECTED = "obstacle_detected"
 
 TRUE_POS = "true_obstacle_pos"
 TRUE_VEL = "true_obstacle_vel"

@@ -17,8 +17,8 @@ __all__ = ["EvalConfig", "PLANNERS", "DAE_HISTORIES", "SCENE_CAPACITY", "check_s
 PLANNERS = ("orca", "crit_lstm", "lstm_rl", "sarl", "cadrl")
 DAE_HISTORIES = ("oracle", "recursive", "received")
 #: Most agents besides robot 0 (other robots + obstacles) a scenario can place.
-#: Circle crossing's rejection sampling (radius 4, separation 0.8 m) failed on
-#: 2/60 seeded cases with 22 agents and 0/60 with 21 (measured); 20 keeps a margin.
+#: Circle crossing's rejection sampling (radius 4, separation 0.8 m) caps it at 20,
+#: below the count where placement starts failing (docs/benchmarks.md).
 SCENE_CAPACITY = {"circle_crossing": 20, "square_crossing": MAX_OBSTACLES}
 #: Defenses that read a checkpoint file (``defense_checkpoint`` is meaningless for the others).
 _DEFENSES_WITHOUT_CHECKPOINT = ("none", "delorean")
@@ -137,7 +137,8 @@ class EvalConfig:
     ``attack_options`` / ``defense_options`` are further keyword options of the
     attack / defense constructor (e.g. ``{"copy_velocity": True}``, ``{"Q": 0.05}``);
     keys that have their own field (``scale``, ``start``, ``checkpoint``, ``history``, ...)
-    are rejected. The env is built by :func:`~.stack.eval_stack_kwargs`.
+    are rejected. ``sensing`` is a sensing preset name or mapping (docs/sensing.md;
+    default ``"ideal"``: exact observations). The env is built by :func:`~.stack.eval_stack_kwargs`.
     """
 
     planner: str = "orca"
@@ -164,6 +165,7 @@ class EvalConfig:
     attack_options: dict = field(default_factory=dict)
     defense_options: dict = field(default_factory=dict)
     extra: dict = field(default_factory=dict)
+    sensing: Any = "ideal"
 
     def __post_init__(self):
         self.validate()
@@ -210,6 +212,9 @@ class EvalConfig:
         self.defense_options = _options("defense_options", self.defense_options, {**_DEFENSE_FIELD_KEYS, **delorean})
         if not isinstance(self.extra, dict):
             raise ConfigError(f"extra={self.extra!r} must be a mapping")
+        from ..sensing import check_sensing
+
+        self.sensing = check_sensing(self.sensing)
         _path_or_none("checkpoint", self.checkpoint)
         _path_or_none("defense_checkpoint", self.defense_checkpoint)
         if self.checkpoint is not None and self.planner == "orca":
@@ -230,11 +235,14 @@ class EvalConfig:
             raise ConfigError(f"attack_targets={self.attack_targets!r} must be 'all', 'nearest' or a positive integer")
 
     def to_dict(self) -> dict:
-        """JSON-ready fields; ``attack_options`` / ``defense_options`` only when set, so the
-        dicts (and the cell keys hashed from them) of configs without options stay as they were."""
+        """JSON-ready fields; ``attack_options`` / ``defense_options`` only when set and ``sensing``
+        only when not ``"ideal"``, so the dicts (and the cell keys hashed from them) of configs
+        without them stay as they were."""
         d = dataclasses.asdict(self)
         d["obstacles"] = list(self.obstacles)
         for k in ("attack_options", "defense_options"):
             if not d[k]:
                 del d[k]
+        if d["sensing"] == "ideal":
+            del d["sensing"]
         return d

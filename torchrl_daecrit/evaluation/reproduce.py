@@ -90,6 +90,7 @@ class ReproduceOptions:
         defense_dir: folder of the defense weights (``dae.pt``, ``ssr.pt``,
             ``pid_piper.pt``); default the shipped ``checkpoints/``.
         dae_history: the DAE's history mode (``oracle`` as the paper, ``recursive``, ``received``).
+        sensing: sensing preset of every row (docs/sensing.md; ``ideal``, the paper's exact observations).
         seed: test-set seed (test cases are disjoint from training episodes for every seed).
         sets, cases: override the sizes of every table.
         executor: :data:`~.executors.EXECUTORS` name.
@@ -106,6 +107,7 @@ class ReproduceOptions:
     checkpoint_dir: Path | None = None
     defense_dir: Path | None = None
     dae_history: str = "oracle"
+    sensing: str = "ideal"
     seed: int = 0
     sets: int | None = None
     cases: int | None = None
@@ -123,6 +125,9 @@ class ReproduceOptions:
         self.defense_dir = Path(self.defense_dir) if self.defense_dir is not None else shipped_dir("checkpoints")
         if self.dae_history not in DAE_HISTORIES:
             raise ConfigError(f"dae_history={self.dae_history!r} is not allowed; valid: {', '.join(DAE_HISTORIES)}")
+        from ..sensing import check_sensing
+
+        self.sensing = check_sensing(self.sensing)
         from .executors import EXECUTORS
 
         if self.executor not in EXECUTORS:
@@ -144,6 +149,8 @@ class ReproduceOptions:
 def _planner_row(opts: ReproduceOptions, planner: str, dae: bool) -> dict:
     stem = f"dae_{planner}" if dae else planner
     row = {"planner": planner, "checkpoint": str(opts.checkpoint_dir / f"{stem}.pt")}
+    if opts.sensing != "ideal":
+        row["sensing"] = opts.sensing
     if dae:
         row.update(defense="dae", defense_checkpoint=str(opts.defense_dir / "dae.pt"), dae_history=opts.dae_history)
     return row
@@ -300,7 +307,8 @@ def _meta(name: str, opts: ReproduceOptions, stats: dict) -> dict:
     sets, cases = opts.sizes(name) if name in FULL_SIZES else (1, 1)
     return {"experiment": name, "quick": opts.quick, "sizes": {"sets": sets, "cases": cases},
             "paper_sizes": dict(zip(("sets", "cases"), FULL_SIZES.get(name, (None, None)))),
-            "seed": opts.seed, "dae_history": opts.dae_history, "command": opts.command, "version": __version__,
+            "seed": opts.seed, "dae_history": opts.dae_history,
+            **({"sensing": opts.sensing} if opts.sensing != "ideal" else {}), "command": opts.command, "version": __version__,
             "commit": git_commit(), **stats}
 
 

@@ -5,9 +5,10 @@ the evaluation protocol (:func:`~.protocol.make_eval_env`), the training envs
 (a DAE or another defense in the loop, no attack or a training mixture),
 ``daecrit sweep`` specs and the test-only fuzz stack. The stack is::
 
-    TransformedEnv(base_env, Compose(*first, *attacks, *before_defense, defense))
+    TransformedEnv(base_env, Compose(*sensing, *first, *attacks, *before_defense, defense))
 
-built in that order: the caller's ``first`` transforms, then each attack
+built in that order: the sensing transforms (:func:`torchrl_daecrit.sensing.make_sensing`;
+none for ``ideal``, the default), the caller's ``first`` transforms, then each attack
 (:func:`torchrl_daecrit.attacks.registry.make_attack`), then the caller's
 ``before_defense`` transforms, then the defense
 (:func:`torchrl_daecrit.defenses.registry.make_defense`). With nothing to add
@@ -15,7 +16,9 @@ the bare ``base_env`` is returned (no empty ``Compose``), so results are the
 same as for an env built by hand.
 
 Attack seeds: test set ``s`` of seed ``seed`` attacks with generator seed
-:func:`attack_seed` ``(seed, s)``, the only copy of that formula.
+:func:`attack_seed` ``(seed, s)``, the only copy of that formula; its sensing
+transforms draw from their own generators seeded from :func:`sensing_seed`
+``(seed, s)`` (a distinct stream: the attack's draws do not change).
 
 >>> from torchrl_daecrit.envs.crowd import CrowdNavEnv
 >>> env = make_stack(CrowdNavEnv(batch_size=2), attack="biased", attack_options={"scale": 2.0},
@@ -33,7 +36,7 @@ from torchrl.envs.transforms import Transform
 
 from ..errors import ConfigError
 
-__all__ = ["attack_seed", "attack_names", "build_attack", "build_defense", "stack_transforms", "make_stack",
+__all__ = ["attack_seed", "sensing_seed", "attack_names", "build_attack", "build_defense", "stack_transforms", "make_stack",
            "eval_stack_kwargs"]
 
 def attack_seed(seed: int, set_index: int) -> int:
@@ -43,6 +46,15 @@ def attack_seed(seed: int, set_index: int) -> int:
     (seed, set) and disjoint from the case seeds (Sec. VII-B protocol).
     """
     return (seed * 1_000_003 + set_index * 7_919 + 17) % (2**31)
+
+
+def sensing_seed(seed: int, set_index: int) -> int:
+    """Generator seed of the sensing transforms on test set ``set_index`` of test seed ``seed``.
+
+    ``(seed * 1_000_003 + set_index * 7_919 + 104_729) mod 2**31``; the sensing
+    transforms own their generators, so the attack's stream is untouched.
+    """
+    return (seed * 1_000_003 + set_index * 7_919 + 104_729) % (2**31)
 
 
 def attack_names() -> tuple[str, ...]:
@@ -115,8 +127,10 @@ def stack_transforms(
     first: Sequence[Transform] = (),
     before_defense: Sequence[Transform] = (),
     keep_none: bool = False,
+    sensing: str | Mapping | Sequence | None = None,
+    sensing_seed: int | None = None,
 ) -> list[Transform]:
-    """The transforms of the stack, in order: ``first``, attacks, ``before_defense``, defense.
+    """The transforms of the stack, in order: sensing, ``first``, attacks, ``before_defense``, defense.
 
     Args:
         attack: ``None`` / ``"none"`` (no attack), a registry name, a ready
@@ -130,10 +144,16 @@ def stack_transforms(
         before_defense: transforms placed between the attacks and the defense.
         keep_none: build ``"none"`` as the ``NoAttack`` / ``NoDefense`` transforms
             instead of leaving it out.
+        sensing: ``None`` / ``"ideal"`` (nothing), a preset name, a mapping of
+            sensing keys or a list of those (one preset per env row,
+            :class:`~torchrl_daecrit.sensing.SensingMixture`); docs/sensing.md.
+        sensing_seed: seed of the sensing generators (:func:`sensing_seed` in evaluation).
 
     Attacks are built before the defense, each in list order.
     """
-    out = list(first)
+    from ..sensing import sensing_transforms
+
+    out = [*sensing_transforms(sensing, sensing_seed), *first]
     for a in _attack_list(attack):
         if isinstance(a, Transform):
             out.append(a)
@@ -173,12 +193,16 @@ def make_stack(base_env: EnvBase, **kwargs) -> EnvBase:
 def eval_stack_kwargs(cfg, set_index: int) -> dict:
     """:func:`make_stack` keywords of an :class:`~.config.EvalConfig` on test set ``set_index``.
 
+    Sensing: ``sensing`` (when not ``ideal``), seeded with :func:`sensing_seed`.
     Attack: ``attack_scale``, the schedule fields and ``attack_options``, seeded
     with :func:`attack_seed`. Defense: ``defense_checkpoint`` (when set),
     ``dae_history`` (DAE), Delorean's attack window (``attack_start``/``attack_end``)
     and ``defense_options``.
     """
     kw: dict[str, Any] = {}
+    if cfg.sensing != "ideal":
+        kw["sensing"] = cfg.sensing
+        kw["sensing_seed"] = sensing_seed(cfg.seed, set_index)
     if cfg.attack != "none":
         kw["attack"] = cfg.attack
         kw["attack_options"] = {"scale": cfg.attack_scale, "targets": cfg.attack_targets, "start": cfg.attack_start,

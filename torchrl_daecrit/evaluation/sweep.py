@@ -22,6 +22,9 @@ The spec (YAML; every key checked, errors name the key and the value)::
     cases: 50                       # cases per set, default 200
     scenario: circle_crossing       # optional, fixed for every row (also robots,
                                     # robot_visible, case_mode, max_steps)
+    sensing: lidar                  # optional (docs/sensing.md): a preset or mapping for every
+                                    # row, or a list of them: an axis (innermost), labelled
+                                    # in a Sensing column; default ideal
 """
 from __future__ import annotations
 
@@ -55,6 +58,7 @@ SPEC_KEYS = {
     "cases": "cases per set",
     "scenario": "fixed scenario", "robots": "fixed robots per scene", "robot_visible": "fixed robot visibility",
     "case_mode": "fixed case mode", "max_steps": "fixed episode step limit",
+    "sensing": "sensing preset or mapping of every row, or a list of them (an axis)",
 }
 _FIXED = ("scenario", "robots", "robot_visible", "case_mode", "max_steps")
 #: Entry keys of each axis -> the EvalConfig field they set (``name`` sets the axis' own field).
@@ -160,6 +164,21 @@ def validate_spec(spec: Any) -> dict:
         except (ValueError, TypeError) as err:
             raise _err(k, str(err)) from None
     out.update(fixed)
+    if "sensing" in spec:
+        raw = spec["sensing"]
+        items = raw if isinstance(raw, list) else [raw]
+        if not items:
+            raise _err("sensing", "[] must list at least one preset")
+        checked = []
+        for i, item in enumerate(items):
+            where = f"sensing[{i}]" if isinstance(raw, list) else "sensing"
+            if isinstance(item, (list, tuple)):
+                raise _err(where, f"{item!r} must be a preset name or a mapping")
+            try:
+                checked.append(EvalConfig(sensing=item).sensing)
+            except (ValueError, TypeError) as err:
+                raise _err(where, str(err)) from None
+        out["sensing"] = checked if isinstance(raw, list) else checked[0]
     return out
 
 
@@ -189,9 +208,16 @@ def _label(entry: dict, axis: str) -> str:
     return entry["name"]
 
 
-def _row_config(spec: dict, planner: dict, defense: dict, attack: dict, obstacles: list, seed: int) -> dict:
+def _sensing_label(s) -> str:
+    return s if isinstance(s, str) else "custom(" + ", ".join(f"{k}={v}" for k, v in s.items()) + ")"
+
+
+def _row_config(spec: dict, planner: dict, defense: dict, attack: dict, obstacles: list, seed: int,
+                sensing="ideal") -> dict:
     cfg: dict = {"sets": spec["sets"], "cases": spec["cases"], "seed": seed, "obstacles": tuple(obstacles),
                  **{k: spec[k] for k in _FIXED if k in spec}}
+    if sensing != "ideal":
+        cfg["sensing"] = sensing
     for axis, entry in (("planners", planner), ("defenses", defense), ("attacks", attack)):
         cfg.update({_ENTRY_KEYS[axis][k]: v for k, v in entry.items() if _ENTRY_KEYS[axis][k] is not None})
     if "checkpoint" not in cfg and spec["checkpoint_dir"] and cfg["planner"] != "orca":
@@ -203,30 +229,41 @@ def _row_config(spec: dict, planner: dict, defense: dict, attack: dict, obstacle
 def sweep_rows(spec: dict) -> list[dict]:
     """The grid's rows, ``{"id", "labels", "config"}`` as :func:`.reproduce.experiment_rows` gives them."""
     rows, seen = [], set()
+    sensing = spec.get("sensing", "ideal")
+    labelled = "sensing" in spec
     for p in spec["planners"]:
         for d in spec["defenses"]:
             for a in spec["attacks"]:
                 for o in spec["obstacles"]:
                     for s in spec["seeds"]:
-                        labels = {"planner": _label(p, "planners"), "defense": _label(d, "defenses"),
-                                  "attack": _label(a, "attacks"), "obstacles": f"{o[0]}-{o[1]}", "seed": s}
-                        rid = "|".join(str(v) for v in labels.values())
-                        if rid in seen:
-                            raise ConfigError(f"sweep spec: row {rid!r} appears twice (an axis lists the same entry "
-                                             "twice; give one a different 'label')")
-                        seen.add(rid)
-                        rows.append({"id": rid, "labels": labels, "config": _row_config(spec, p, d, a, o, s)})
+                        for sn in (sensing if isinstance(sensing, list) else [sensing]):
+                            labels = {"planner": _label(p, "planners"), "defense": _label(d, "defenses"),
+                                      "attack": _label(a, "attacks"), "obstacles": f"{o[0]}-{o[1]}", "seed": s}
+                            if labelled:
+                                labels["sensing"] = _sensing_label(sn)
+                            rid = "|".join(str(v) for v in labels.values())
+                            if rid in seen:
+                                raise ConfigError(f"sweep spec: row {rid!r} appears twice (an axis lists the same "
+                                                 "entry twice; give one a different 'label')")
+                            seen.add(rid)
+                            rows.append({"id": rid, "labels": labels,
+                                         "config": _row_config(spec, p, d, a, o, s, sn)})
     return rows
 
 
 def _table(name: str, rows: list[dict], summaries: list[dict], notes: list[str]) -> Table:
     cols = [Column("Planner"), Column("Defense"), Column("Attack"), Column("Obstacles"), Column("Seed")]
+    sensed = any("sensing" in r["labels"] for r in rows)
+    if sensed:
+        cols.append(Column("Sensing"))
     for _, label in TABLE_METRICS:
         cols += [Column(f"{label} mean"), Column(f"{label} SD")]
     body = []
     for r, s in zip(rows, summaries):
         lab = r["labels"]
         line = [lab["planner"], lab["defense"], lab["attack"], lab["obstacles"], str(lab["seed"])]
+        if sensed:
+            line.append(lab.get("sensing", "ideal"))
         for m, _ in TABLE_METRICS:
             line += [s[m]["mean"], s[m]["sd"]]
         body.append(line)

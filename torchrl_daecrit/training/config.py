@@ -49,6 +49,9 @@ DEFAULTS: dict[str, Any] = {
         "scenario": "circle_crossing",
         "robot_visible": False,
     },
+    # sensing of the training env (docs/sensing.md): a preset, a mapping, or a list of presets
+    # for domain randomisation (row b of the batched env uses entry b mod len); validation runs ideal
+    "sensing": "ideal",
     "defense": {  # frozen defense transform in the loop (DAE-X models)
         "name": "none",
         "checkpoint": None,
@@ -185,6 +188,13 @@ def _walk(cfg: dict, defaults: dict, prefix: str = ""):
 
 
 def _check_value(path: str, value: Any, default: Any, schema: _Schema = _VALUE) -> Any:
+    if path == "sensing" and schema is _VALUE:
+        from ..sensing import check_sensing
+
+        try:
+            return check_sensing(value)
+        except ConfigError as err:
+            raise ConfigError(f"config key 'sensing'={value!r}: {err}") from None
     if path in schema.nullable:
         if value is None:
             return None

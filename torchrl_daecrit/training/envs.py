@@ -19,15 +19,23 @@ from ..evaluation.stack import make_stack, stack_transforms
 __all__ = ["stack_kwargs", "make_training_env", "check_defense", "eval_config", "validate"]
 
 
-def stack_kwargs(cfg: dict) -> dict:
-    """:func:`~torchrl_daecrit.evaluation.stack.make_stack` keywords of the recipe: its defense, no attack."""
+def stack_kwargs(cfg: dict, seed: int | None = None) -> dict:
+    """:func:`~torchrl_daecrit.evaluation.stack.make_stack` keywords of the recipe: its sensing and defense, no attack.
+
+    The recipe's ``sensing`` (docs/sensing.md; a list: one preset per env row) is
+    seeded with ``seed`` (the training env's seed).
+    """
+    kw: dict = {}
+    sensing = cfg.get("sensing", "ideal")
+    if sensing != "ideal":
+        kw.update(sensing=sensing, sensing_seed=seed)
     d = cfg["defense"]
     if d["name"] == "none":
-        return {}
+        return kw
     opts = {"checkpoint": d["checkpoint"]} if d["checkpoint"] else {}
     if d["name"] == "dae":
         opts["history"] = d["history"]
-    return {"defense": d["name"], "defense_options": opts}
+    return {**kw, "defense": d["name"], "defense_options": opts}
 
 
 def check_defense(cfg: dict) -> None:
@@ -44,7 +52,7 @@ def make_training_env(cfg: dict, batch: int, action_mode: str, seed: int):
     e = cfg["env"]
     base = CrowdNavEnv(batch_size=batch, obstacles=tuple(e["obstacles"]), scenario=e["scenario"],
                        robot_visible=e["robot_visible"], action_mode=action_mode, seed=seed)
-    return make_stack(base, **stack_kwargs(cfg))
+    return make_stack(base, **stack_kwargs(cfg, seed))
 
 
 def eval_config(cfg: dict, cases: int, seed: int, obstacles) -> EvalConfig:
