@@ -1,6 +1,7 @@
 # DAE-Crit-LSTM (frozen DAE, oracle history as in the paper's training) fine-tuned with honest
-# sensing noise in the loop (domain randomisation over the sensing presets of docs/sensing.md: row b of the batched training env uses preset b mod 4). Starts from the
-# shipped checkpoints/dae_crit_lstm.pt (exact observations, 1..10 obstacles); otherwise the deviations of
+# sensing noise in the loop (domain randomisation over the sensing presets of docs/sensing.md: row b
+# of the batched training env uses preset b mod 4). Starts from the shipped
+# checkpoints/dae_crit_lstm.pt (exact observations, 1..10 obstacles); otherwise the deviations of
 # crit_lstm_fast.yaml (10 batches per episode, timeouts stored). Validation and the final evaluation
 # use exact observations; docs/results.md measures the result under every preset.
 name: dae_crit_lstm_noise
