@@ -165,18 +165,23 @@ def test_at_goal_returns_stop():
 
 
 def test_planner_never_reads_truth_keys():
+    """The default (deployable) lookahead reads no ground truth, the next-state keys included."""
     policy = _planner("crit_lstm")
+    assert policy.lookahead_mode == "received"
+    truth = (*K.TRUTH_KEYS, *K.NEXT_TRUTH_KEYS)
     td = _scene((8,), 5, seed=3)
+    td[K.TRUE_NEXT_POS] = td[K.OBS_POS] + 0.25 * td[K.OBS_VEL]
+    td[K.TRUE_NEXT_VEL] = td[K.OBS_VEL].clone()
     base = policy(td.clone())
     corrupt = td.clone()
-    for key in K.TRUTH_KEYS:
+    for key in truth:
         corrupt[key] = torch.full_like(corrupt[key], math.nan)
     out = policy(corrupt)
     assert torch.equal(out[K.ACTION], base[K.ACTION])
     assert torch.equal(out[K.ACTION_VALUE], base[K.ACTION_VALUE])
-    absent = policy(td.exclude(*K.TRUTH_KEYS))
+    absent = policy(td.exclude(*truth))
     assert torch.equal(absent[K.ACTION], base[K.ACTION])
-    assert not set(K.TRUTH_KEYS) & set(policy.in_keys)
+    assert not set(truth) & set(policy.in_keys)
 
 
 @pytest.mark.parametrize("name", ["crit_lstm", "lstm_rl", "sarl", "cadrl"])

@@ -25,6 +25,24 @@ The policy reads only ``ROBOT_STATE`` and the received ``OBS_*`` keys, never the
 ``TRUE_*`` keys (CrowdNav's ``query_env=true`` would leak the clean state).
 If the robot is already within its radius of its goal it returns stop (index 0).
 
+Lookahead modes (``lookahead=``; docs/planner.md "Lookahead modes"). ``"received"`` is
+the above, the default and the only deployable mode. The others are PRIVILEGED: they
+read ground truth by design, to reproduce protocols that did (CrowdNav's
+``query_env=true``, whose ``env.onestep_lookahead(action)`` gives the simulator's reward
+and next observable states):
+
+* ``"true_reward"``: the reward of step 2 from the true states ``TRUE_POS``/``TRUE_VEL``
+  (exactly the simulator's rule: current positions and velocities, linear over the
+  step); the value net of step 3 still sees the received states propagated linearly.
+* ``"simulator"``: the reward as ``true_reward``; the value net sees the obstacles'
+  true next states, the simulator's own next ORCA step (``TRUE_NEXT_POS``/``TRUE_NEXT_VEL``,
+  ``CrowdNavEnv(expose_next_state=True)``), carrying the received error of the
+  observation: ``next + (OBS_* - TRUE_*)``, positions and velocities. So the attack
+  (and the defense after it) reaches the lookahead states exactly as it reaches the
+  observation: an unattacked (or perfectly corrected) row sees the exact next state.
+* ``"simulator_clean"``: as ``simulator`` without the received error (the attack reaches
+  the observation only, which this mode then never uses: an upper bound).
+
 Robustness of the received obstacle rows (``models.features.sanitize_obstacles``,
 also used for the reward): a row with a NaN/inf position, velocity or radius is
 treated as absent (masked out). Finite but huge values are clamped: positions
@@ -43,12 +61,39 @@ from torch import nn
 
 from .. import keys as K
 from ..actions import holonomic_action_set
+from ..errors import ConfigError
 from ..geometry import min_distance_over_step
 from ..models.features import sanitize_obstacles
 from ..models.registry import make_value_model
 from ..reward import RewardConfig, step_reward
 
-__all__ = ["LookaheadPolicy"]
+__all__ = ["LookaheadPolicy", "LOOKAHEAD_MODES", "PRIVILEGED_MODES", "NEXT_STATE_MODES", "lookahead_truth_keys",
+           "check_lookahead"]
+
+#: Every lookahead mode; the first is the default (and the only deployable one).
+LOOKAHEAD_MODES = ("received", "true_reward", "simulator", "simulator_clean")
+#: The modes that read ground truth (PRIVILEGED: never deployable).
+PRIVILEGED_MODES = LOOKAHEAD_MODES[1:]
+#: The modes that need ``CrowdNavEnv(expose_next_state=True)``.
+NEXT_STATE_MODES = ("simulator", "simulator_clean")
+
+
+def check_lookahead(mode) -> str:
+    """``mode`` if it is one of :data:`LOOKAHEAD_MODES`, else ConfigError naming it."""
+    if not isinstance(mode, str) or mode not in LOOKAHEAD_MODES:
+        raise ConfigError(f"lookahead={mode!r} is not allowed; valid: {', '.join(LOOKAHEAD_MODES)} "
+                          "(all but 'received' are PRIVILEGED: they read ground truth)")
+    return mode
+
+
+def lookahead_truth_keys(mode: str) -> tuple[str, ...]:
+    """The ground-truth keys lookahead ``mode`` reads (none for ``"received"``)."""
+    check_lookahead(mode)
+    if mode == "received":
+        return ()
+    if mode == "true_reward":
+        return (K.TRUE_POS, K.TRUE_VEL)
+    return (K.TRUE_POS, K.TRUE_VEL, K.TRUE_NEXT_POS, K.TRUE_NEXT_VEL)
 
 
 class LookaheadPolicy(TensorDictModuleBase):
@@ -76,6 +121,9 @@ class LookaheadPolicy(TensorDictModuleBase):
             this many (one forward per group, all actions at once). Same actions;
             a smaller working set, which helps the memory-bound SARL and CADRL at
             large B (docs/benchmarks.md).
+        lookahead: ``"received"`` (default, deployable) or a PRIVILEGED mode that reads
+            ground truth (module docstring; :data:`LOOKAHEAD_MODES`); the truth keys it
+            reads are added to ``in_keys``.
     """
 
     def __init__(
@@ -88,8 +136,10 @@ class LookaheadPolicy(TensorDictModuleBase):
         reward_config: RewardConfig = RewardConfig(),
         max_batch: int | None = None,
         mask_collisions: bool = True,
+        lookahead: str = "received",
     ):
         super().__init__()
+        self.lookahead_mode = check_lookahead(lookahead)
         if max_batch is not None and max_batch < 1:
             raise ValueError(f"max_batch must be None or >= 1 robot rows, got {max_batch}")
         self.max_batch = max_batch
@@ -106,7 +156,8 @@ class LookaheadPolicy(TensorDictModuleBase):
         self.reward_config = reward_config
         self.mask_collisions = bool(mask_collisions)
         self.register_buffer("unit_actions", holonomic_action_set(1.0, include_stop), persistent=False)
-        self.in_keys = [K.ROBOT_STATE, K.OBS_POS, K.OBS_VEL, K.OBS_RADIUS, K.OBS_MASK]
+        self.in_keys = [K.ROBOT_STATE, K.OBS_POS, K.OBS_VEL, K.OBS_RADIUS, K.OBS_MASK,
+                        *lookahead_truth_keys(self.lookahead_mode)]
         self.out_keys = [K.ACTION, K.ACTION_VALUE, K.DECISION_TIME]
 
     @property
@@ -140,6 +191,7 @@ class LookaheadPolicy(TensorDictModuleBase):
         obs_vel: torch.Tensor,
         obs_radius: torch.Tensor,
         obs_mask: torch.Tensor,
+        *truth: torch.Tensor,
     ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
         """Reward ``R``, next-state value ``V`` and ``Q = R + gamma^(dt v_pref) V``, each ``[*b, A]``.
 
@@ -147,13 +199,19 @@ class LookaheadPolicy(TensorDictModuleBase):
             robot_state: ``[*b, 9]``.
             obs_pos, obs_vel: ``[*b, N, 2]`` received world-frame obstacle states.
             obs_radius, obs_mask: ``[*b, N]``.
+            *truth: the PRIVILEGED modes' ground truth, :func:`lookahead_truth_keys` order
+                (``TRUE_POS``, ``TRUE_VEL``, then ``TRUE_NEXT_POS``, ``TRUE_NEXT_VEL``), ``[*b, N, 2]``.
         """
         self._check(robot_state, obs_pos, obs_vel, obs_radius, obs_mask)
+        if len(truth) != len(lookahead_truth_keys(self.lookahead_mode)):
+            raise ValueError(f"lookahead {self.lookahead_mode!r} takes {lookahead_truth_keys(self.lookahead_mode)}, "
+                             f"got {len(truth)} truth tensors")
+        if truth:
+            return self._privileged(robot_state, obs_pos, obs_vel, obs_radius, obs_mask, *truth)
         dt = self.dt
         dtype = robot_state.dtype
         p = robot_state[..., K.RS_PX : K.RS_PY + 1]
         radius = robot_state[..., K.RS_RADIUS]
-        v_pref = robot_state[..., K.RS_VPREF]
 
         # Received rows: drop the non-finite ones, clamp the huge ones (module docstring).
         rel, vel, rad, mask = sanitize_obstacles(p, obs_pos, obs_vel, obs_radius, obs_mask)
@@ -162,8 +220,12 @@ class LookaheadPolicy(TensorDictModuleBase):
         a = self.action_velocities(robot_state)  # [*b, A, 2]
         step = a * dt
         goal = robot_state[..., K.RS_GX : K.RS_GY + 1] - p  # [*b, 2]
+        reward, d_min = self._step_reward(rel, vel, rad, mask, a, step, goal, radius, dtype)
+        return self._q(robot_state, a, step, goal, reward, d_min, rel + vel * dt, vel, rad, mask)
 
-        # Reward of the step.
+    def _step_reward(self, rel, vel, rad, mask, a, step, goal, radius, dtype) -> tuple[torch.Tensor, torch.Tensor]:
+        """Reward ``R`` ``[*b, A]`` of the step and its closest gap ``d_min``, from robot-centred rows."""
+        dt = self.dt
         rel_vel = vel.unsqueeze(-3) - a.unsqueeze(-2)  # [*b, A, N, 2]
         gap = min_distance_over_step(rel.unsqueeze(-3), rel_vel, dt) - (radius[..., None, None] + rad.unsqueeze(-2))
         gap = gap.masked_fill(~mask.unsqueeze(-2), float("inf"))
@@ -173,7 +235,14 @@ class LookaheadPolicy(TensorDictModuleBase):
             d_min = gap.amin(-1)  # [*b, A]
         reached = torch.linalg.vector_norm(goal.unsqueeze(-2) - step, dim=-1) < radius.unsqueeze(-1)
         reward = step_reward(reached, d_min < 0, d_min, dt, self.reward_config).to(dtype)
+        return reward, d_min
 
+    def _q(self, robot_state, a, step, goal, reward, d_min, rel_next, vel_next, rad, mask):
+        """``(R, V, Q)`` with ``V`` the value of the candidates' next states (obstacle rows
+        ``rel_next``/``vel_next``, robot-centred, the same for every action)."""
+        dt = self.dt
+        dtype = robot_state.dtype
+        v_pref = robot_state[..., K.RS_VPREF]
         # Propagated observation of every candidate, robot-centred, valued by the shared model.
         lead = (*a.shape[:-1],)
         rs = robot_state.unsqueeze(-2).expand(*lead, 9)
@@ -181,13 +250,13 @@ class LookaheadPolicy(TensorDictModuleBase):
         robot_next = torch.cat(
             [step, a, rs[..., K.RS_RADIUS, None], goal.unsqueeze(-2).expand(*lead, 2), rs[..., K.RS_VPREF :]], -1
         )
-        n = rel.shape[-2]
+        n = rel_next.shape[-2]
         cand = (*lead, n)
         candidates = TensorDict(
             {
                 K.ROBOT_STATE: robot_next,
-                K.OBS_POS: (rel + vel * dt).unsqueeze(-3).expand(*cand, 2),
-                K.OBS_VEL: vel.unsqueeze(-3).expand(*cand, 2),
+                K.OBS_POS: rel_next.unsqueeze(-3).expand(*cand, 2),
+                K.OBS_VEL: vel_next.unsqueeze(-3).expand(*cand, 2),
                 K.OBS_RADIUS: rad.unsqueeze(-2).expand(*cand),
                 K.OBS_MASK: mask.unsqueeze(-2).expand(*cand),
             },
@@ -200,16 +269,46 @@ class LookaheadPolicy(TensorDictModuleBase):
             q = torch.where(d_min < 0, reward, q)
         return reward, value, q
 
+    def _privileged(self, robot_state, obs_pos, obs_vel, obs_radius, obs_mask, true_pos, true_vel,
+                    true_next_pos=None, true_next_vel=None):
+        """The PRIVILEGED modes (module docstring): reward from the truth, value per mode."""
+        dt = self.dt
+        dtype = robot_state.dtype
+        p = robot_state[..., K.RS_PX : K.RS_PY + 1]
+        radius = robot_state[..., K.RS_RADIUS]
+        a = self.action_velocities(robot_state)
+        step = a * dt
+        goal = robot_state[..., K.RS_GX : K.RS_GY + 1] - p
+        # The simulator's reward: true current positions and velocities of the real rows.
+        t_rel, t_vel, t_rad, t_mask = sanitize_obstacles(p, true_pos, true_vel, obs_radius, obs_mask)
+        reward, d_min = self._step_reward(t_rel, t_vel, t_rad, t_mask, a, step, goal, radius, dtype)
+        mode = self.lookahead_mode
+        if mode == "true_reward":  # the value of the received states propagated linearly
+            rel, vel, rad, mask = sanitize_obstacles(p, obs_pos, obs_vel, obs_radius, obs_mask)
+            return self._q(robot_state, a, step, goal, reward, d_min, rel + vel * dt, vel, rad, mask)
+        if mode == "simulator":  # the received error carried to the simulator's next state
+            next_pos = true_next_pos + (obs_pos - true_pos)
+            next_vel = true_next_vel + (obs_vel - true_vel)
+        else:  # simulator_clean
+            next_pos, next_vel = true_next_pos, true_next_vel
+        rel, vel, rad, mask = sanitize_obstacles(p, next_pos, next_vel, obs_radius, obs_mask)
+        return self._q(robot_state, a, step, goal, reward, d_min, rel, vel, rad, mask)
+
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
         start = time.perf_counter()
         robot_state = tensordict.get(K.ROBOT_STATE)
         batch = robot_state.shape[:-1]
+        missing = [k for k in lookahead_truth_keys(self.lookahead_mode) if k not in tensordict.keys()]
+        if missing:
+            hint = " (build the env with CrowdNavEnv(expose_next_state=True))" if K.TRUE_NEXT_POS in missing else ""
+            raise ConfigError(f"lookahead={self.lookahead_mode!r} (PRIVILEGED) reads {', '.join(missing)}, which the "
+                              f"tensordict lacks{hint}")
         inputs = [robot_state, *(tensordict.get(k) for k in self.in_keys[1:])]
         with torch.no_grad():
             if self.max_batch is None or batch.numel() <= self.max_batch:
                 _, _, q = self.lookahead(*inputs)
             else:
-                self._check(*inputs)
+                self._check(*inputs[:5])
                 flat = [x.reshape(batch.numel(), *x.shape[len(batch):]) for x in inputs]
                 parts = zip(*(x.split(self.max_batch) for x in flat))
                 q = torch.cat([self.lookahead(*part)[2] for part in parts]).reshape(*batch, -1)
