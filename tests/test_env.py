@@ -69,7 +69,7 @@ def test_crowdnav_case_mode_draws_cases_in_order():
     env = CrowdNavEnv(batch_size=3, obstacles=5, case_mode="crowdnav")
     env.reset()
     for i in range(3):
-        np.testing.assert_allclose(env._obs_pos_np[i], crowdnav_case(i, 5).obstacle_pos)
+        np.testing.assert_allclose(env.true_state()["obstacle_pos"][i].numpy(), crowdnav_case(i, 5).obstacle_pos)
 
 
 def test_visible_robot_orca_succeeds():
@@ -318,3 +318,97 @@ def test_queue_rejects_case_with_too_many_obstacles():
     env = CrowdNavEnv(batch_size=1, obstacles=(1, 3))
     with pytest.raises(ValueError, match="n_max=3"):
         env.queue_cases([test_case(0, 0, 0, obstacles=(5, 5))])
+
+
+# ---------------------------------------------------------------- the lean single-env path
+def test_rollout_step_outputs_do_not_alias():
+    """Every step returns new tensors: a rollout's stacked observations differ step by step, and
+    writing into one step's output changes neither the env nor any other step."""
+    env = CrowdNavEnv(batch_size=1, obstacles=5, seed=0)
+    roll = env.rollout(6, break_when_any_done=False)
+    for key in (K.ROBOT_STATE, K.OBS_POS, K.TRUE_POS, K.TRUE_PREV_POS, K.STEP_COUNT, K.EPISODE_TIME):
+        stacked = roll["next", key]
+        assert all(not torch.equal(stacked[:, t], stacked[:, t + 1]) for t in range(5)), key
+    td = env.reset()
+    out = env.step(td.set(K.ACTION, torch.tensor([3])))["next"]
+    state, copy = env.true_state(), out.clone()
+    for value in out.values():
+        value.zero_() if value.dtype != torch.bool else value.fill_(True)
+    after = env.true_state()
+    assert all(torch.equal(state[k], after[k]) for k in state)
+    nxt = env.step(copy.clone().set(K.ACTION, torch.tensor([3])))["next"]
+    assert not torch.equal(nxt[K.ROBOT_STATE], out[K.ROBOT_STATE])
+    assert torch.equal(nxt[K.STEP_COUNT], torch.tensor([[2]]))
+    nxt[K.OBS_POS].add_(1.0)  # TRUE_POS and OBS_POS are separate buffers
+    assert not torch.equal(nxt[K.TRUE_POS], nxt[K.OBS_POS])
+
+
+@pytest.mark.parametrize("observation", ["dict", "flat"])
+def test_gym_adapter_matches_env_step(observation):
+    """The adapter drives the simulator step directly: observations, rewards and outcomes are
+    those of ``CrowdNavEnv.step`` step by step, across episode ends and resets."""
+    from torchrl_daecrit.envs.gym_adapter import CrowdNavGymEnv
+
+    gym_env = CrowdNavGymEnv(observation=observation, obstacles=(1, 5))
+    env = CrowdNavEnv(batch_size=1, obstacles=(1, 5))
+    rng = np.random.default_rng(0)
+    obs, info = gym_env.reset(seed=7)
+    env.set_seed(7)
+    td = env.reset()
+    episodes = 0
+    for _ in range(400):
+        expected = gym_env._obs({k: v.numpy() for k, v in td.items()})
+        if observation == "dict":
+            assert all(np.array_equal(obs[k], expected[k]) and obs[k].dtype == expected[k].dtype for k in expected)
+            assert np.array_equal(obs[K.OBS_POS], td[K.OBS_POS][0].numpy())
+        else:
+            assert np.array_equal(obs, expected) and obs.dtype == np.float32
+        assert info == gym_env._info({k: v.numpy() for k, v in td.items()})
+        action = int(rng.integers(81))
+        obs, reward, terminated, truncated, info = gym_env.step(action)
+        out = env.step(td.set(K.ACTION, torch.tensor([action])))["next"]
+        assert reward == out[K.REWARD].item()
+        assert (terminated, truncated) == (out[K.TERMINATED].item(), out[K.TRUNCATED].item())
+        td = out
+        if terminated or truncated:
+            episodes += 1
+            obs, info = gym_env.reset()
+            td = env.reset()
+    assert episodes >= 3
+
+
+def test_numpy_step_helpers_match_the_torch_functions():
+    """The env's numpy step uses the arithmetic of the torch functions it stands for, bit for bit."""
+    from torchrl_daecrit.envs import crowd
+    from torchrl_daecrit.envs.orca import preferred_velocity
+    from torchrl_daecrit.geometry import min_distance_over_step
+    from torchrl_daecrit.reward import RewardConfig, step_reward
+
+    rng = np.random.default_rng(0)
+    rel_pos = rng.normal(size=(64, 3, 7, 2)) * 3
+    rel_vel = rng.normal(size=(64, 3, 7, 2))
+    rel_vel[0, 0, :3] = 0.0  # a zero-length sweep
+    rel_pos[1, 0, 0] = 0.0
+    want = min_distance_over_step(torch.from_numpy(rel_pos), torch.from_numpy(rel_vel), 0.25).numpy()
+    assert np.array_equal(crowd._min_distance_over_step(rel_pos, rel_vel, 0.25), want)
+    goal = rel_pos + rng.normal(size=rel_pos.shape) * rng.choice([0.01, 0.5, 3.0], size=rel_pos.shape)
+    want = preferred_velocity(torch.from_numpy(rel_pos), torch.from_numpy(goal)).numpy()
+    assert np.array_equal(crowd._preferred_velocity(rel_pos, goal), want)
+    d_min = np.concatenate([rng.uniform(-0.3, 0.5, 4000), [math.inf, 0.0, 0.2, -0.0, 0.1999999]]).reshape(-1, 1)
+    reached, collided = rng.random(d_min.shape) < 0.2, d_min < 0
+    for cfg in (RewardConfig(), RewardConfig(form="crowdnav"), RewardConfig(discomfort_dist=0.3, success=2.0)):
+        for dt in (0.25, 0.1):
+            got = crowd._step_reward(reached, collided, d_min, dt, cfg)
+            want = step_reward(torch.from_numpy(reached), torch.from_numpy(collided), torch.from_numpy(d_min), dt, cfg)
+            assert got.dtype == np.float32 and np.array_equal(got, want.numpy())
+
+
+def test_episode_time_is_torch_float32_arithmetic():
+    """``episode_time`` = step_count * dt computed as torch computes int64 * float (in float32)."""
+    env = CrowdNavEnv(batch_size=1, obstacles=0, n_max=1, dt=0.1, time_limit=60.0)
+    env.queue_cases([one_case([0, -4], [0, 40])])
+    td = env.reset()
+    for _ in range(300):
+        td = env.step(td.set(K.ACTION, torch.zeros(1, dtype=torch.long)))["next"]
+        assert torch.equal(td[K.EPISODE_TIME], td[K.STEP_COUNT] * 0.1)
+    assert td[K.STEP_COUNT].item() == 300

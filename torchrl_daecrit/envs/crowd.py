@@ -38,10 +38,9 @@ from torchrl.envs import EnvBase
 
 from .. import keys as K
 from ..errors import ConfigError
-from ..geometry import min_distance_over_step
 from ..actions import holonomic_action_set
 from ..reward import REWARD_FORMS, RewardConfig, step_reward
-from .orca import ObstacleOrca, check_orca_backend, preferred_velocity
+from .orca import ObstacleOrca, check_orca_backend
 from .scenarios import CASE_MODES, SCENARIOS, Scenario, crowdnav_case, training_case
 
 __all__ = ["CrowdNavEnv", "ACTION_MODES", "MAX_OBSTACLES"]
@@ -107,6 +106,13 @@ class CrowdNavEnv(EnvBase):
         orca_backend: the obstacles' ORCA: ``"pyrvo"`` (RVO2 C++, one simulator
             per row; default) or ``"torch"`` (the same algorithm in float64, all
             rows at once; see docs/env.md).
+        expose_next_state: PRIVILEGED (reads ground truth): also write the obstacles' true
+            next state ``TRUE_NEXT_POS`` / ``TRUE_NEXT_VEL``, the simulator's own next ORCA step,
+            for the privileged lookahead modes (docs/planner.md "Lookahead modes"). That step is
+            taken when the observation is built and reused by the next ``step`` (each simulator
+            still steps once per env step: the same trajectories). Needs obstacles blind to the
+            robot (``robot_visible=False``) and one robot, so that the step does not depend on
+            the robots' actions.
 
     Examples:
         >>> env = CrowdNavEnv(batch_size=4, obstacles=(1, 5), seed=0)
@@ -132,6 +138,7 @@ class CrowdNavEnv(EnvBase):
         seed: int | None = None,
         device: str | torch.device = "cpu",
         orca_backend: str = "pyrvo",
+        expose_next_state: bool = False,
     ):
         check_orca_backend(orca_backend)
         lo, hi = _as_range(obstacles)
@@ -165,6 +172,7 @@ class CrowdNavEnv(EnvBase):
         self.time_limit = float(time_limit)
         self.reward_cfg = RewardConfig(form=reward_form)
         self.action_set = holonomic_action_set(V_PREF, include_stop, dtype=torch.float64)
+        self._action_set_np = self.action_set.numpy()
         self.num_actions = int(self.action_set.shape[0])
         # Step index at which CrowdNav declares a timeout (global_time >= limit - 1).
         self.timeout_step = math.ceil((self.time_limit - 1.0) / self.dt - 1e-9)
@@ -177,8 +185,18 @@ class CrowdNavEnv(EnvBase):
         )
         # Others-index: for robot i, the agents it sees (robots j != i, then obstacles).
         idx = [[j for j in range(self.K) if j != i] + list(range(self.K, self.K + self.M)) for i in range(self.K)]
-        self._view_idx = torch.tensor(idx, dtype=torch.long).reshape(self.K, self.N)
+        self._view_idx = np.asarray(idx, dtype=np.int64).reshape(self.K, self.N)
+        self._on_cpu = self.device is None or self.device.type == "cpu"
         self._alloc_state()
+        self.expose_next_state = bool(expose_next_state)
+        if self.expose_next_state and (self.robot_visible or self.K > 1):
+            raise ConfigError(
+                f"expose_next_state=True needs robot_visible=False and num_robots=1 (got robot_visible="
+                f"{self.robot_visible}, num_robots={self.K}): the obstacles' next step would depend on the robots' actions"
+            )
+        # The next ORCA step of every row ([B, M, 2] float64) and which rows must (re)take it.
+        self._next = {"pos": np.zeros((batch_size, n_max, 2)), "vel": np.zeros((batch_size, n_max, 2)),
+                      "stale": np.ones(batch_size, dtype=bool)}
         self._make_specs()
 
     # ------------------------------------------------------------------ specs
@@ -205,6 +223,8 @@ class CrowdNavEnv(EnvBase):
             },
             **{k: Unbounded(shape=self._rshape(N, 2)) for k in K.TRUTH_KEYS},
         )
+        if self.expose_next_state:
+            obs.update({k: Unbounded(shape=self._rshape(N, 2)) for k in K.NEXT_TRUTH_KEYS})
         self.observation_spec = Composite(obs, shape=(B,))
         if self.action_mode == "discrete":
             self.action_spec = Categorical(self.num_actions, shape=self._rshape(), dtype=torch.int64)
@@ -222,27 +242,33 @@ class CrowdNavEnv(EnvBase):
 
     # ------------------------------------------------------------------ state
     def _alloc_state(self) -> None:
+        """The world state: numpy arrays (float64 unless noted), one row per episode.
+
+        Every step computes in numpy except the Euclidean norms, which go through
+        ``torch.linalg.vector_norm`` (its kernel rounds differently from a numpy
+        ``sqrt(x*x + y*y)``); the arithmetic and its order are those of the torch
+        implementation this replaced, so trajectories are bit for bit the same.
+        """
         B, Kr, M = self.B, self.K, self.M
-        f64 = dict(dtype=torch.float64)
-        self._robot_pos = torch.zeros(B, Kr, 2, **f64)
-        self._robot_vel = torch.zeros(B, Kr, 2, **f64)
-        self._robot_goal = torch.zeros(B, Kr, 2, **f64)
-        self._robot_prev_pos = torch.zeros(B, Kr, 2, **f64)
-        self._robot_prev_vel = torch.zeros(B, Kr, 2, **f64)
-        self._obs_pos_np = np.zeros((B, M, 2))
-        self._obs_vel_np = np.zeros((B, M, 2))
-        self._obs_pos = torch.from_numpy(self._obs_pos_np)
-        self._obs_vel = torch.from_numpy(self._obs_vel_np)
-        self._obs_goal = torch.zeros(B, M, 2, **f64)
-        self._obs_prev_pos = torch.zeros(B, M, 2, **f64)
-        self._obs_prev_vel = torch.zeros(B, M, 2, **f64)
-        self._obs_mask = torch.zeros(B, M, dtype=torch.bool)
-        self._step_count = torch.zeros(B, dtype=torch.int64)
-        self._robot_done = torch.zeros(B, Kr, dtype=torch.bool)
-        self._success = torch.zeros(B, Kr, dtype=torch.bool)
-        self._collision = torch.zeros(B, Kr, dtype=torch.bool)
-        self._timeout = torch.zeros(B, Kr, dtype=torch.bool)
-        self._d_min = torch.full((B, Kr), math.inf, **f64)
+        # A plain holder: assigning attributes of an EnvBase (an nn.Module) is slow.
+        self._w = w = _World()
+        w.robot_pos = np.zeros((B, Kr, 2))
+        w.robot_vel = np.zeros((B, Kr, 2))
+        w.robot_goal = np.zeros((B, Kr, 2))
+        w.robot_prev_pos = np.zeros((B, Kr, 2))
+        w.robot_prev_vel = np.zeros((B, Kr, 2))
+        w.obs_pos = np.zeros((B, M, 2))
+        w.obs_vel = np.zeros((B, M, 2))
+        w.obs_goal = np.zeros((B, M, 2))
+        w.obs_prev_pos = np.zeros((B, M, 2))
+        w.obs_prev_vel = np.zeros((B, M, 2))
+        w.obs_mask = np.zeros((B, M), dtype=bool)
+        w.step_count = np.zeros(B, dtype=np.int64)
+        w.robot_done = np.zeros((B, Kr), dtype=bool)
+        w.success = np.zeros((B, Kr), dtype=bool)
+        w.collision = np.zeros((B, Kr), dtype=bool)
+        w.timeout = np.zeros((B, Kr), dtype=bool)
+        w.d_min = np.full((B, Kr), math.inf)
         self._radius = ROBOT_RADIUS
 
     # ------------------------------------------------------------------ cases
@@ -283,38 +309,43 @@ class CrowdNavEnv(EnvBase):
             rows = tensordict.get("_reset").reshape(self.B, -1).any(-1).nonzero().flatten().tolist()
         else:
             rows = list(range(self.B))
+        self._reset_rows(rows)
+        return self._observation()
+
+    def _reset_rows(self, rows: Iterable[int]) -> None:
+        """Start a new episode (the next queued or drawn case) in each of ``rows``, in order."""
         for b in rows:
             self._reset_row(b, self._next_case())
-        return self._observation(reset=True)
 
     def _reset_row(self, b: int, case: Scenario) -> None:
+        w = self._w
         m = case.num_obstacles
-        rp = torch.from_numpy(case.robot_pos)
-        self._robot_pos[b] = rp
-        self._robot_prev_pos[b] = rp
-        self._robot_goal[b] = torch.from_numpy(case.robot_goal)
-        self._robot_vel[b] = 0.0
-        self._robot_prev_vel[b] = 0.0
-        self._obs_pos_np[b] = 0.0
-        self._obs_pos_np[b, :m] = case.obstacle_pos
-        self._obs_vel_np[b] = 0.0
-        self._obs_goal[b] = 0.0
-        self._obs_goal[b, :m] = torch.from_numpy(case.obstacle_goal)
-        self._obs_prev_pos[b] = self._obs_pos[b]
-        self._obs_prev_vel[b] = 0.0
-        self._obs_mask[b] = False
-        self._obs_mask[b, :m] = True
-        self._step_count[b] = 0
-        self._robot_done[b] = False
-        self._success[b] = False
-        self._collision[b] = False
-        self._timeout[b] = False
-        self._d_min[b] = math.inf
+        w.robot_pos[b] = case.robot_pos
+        w.robot_prev_pos[b] = case.robot_pos
+        w.robot_goal[b] = case.robot_goal
+        w.robot_vel[b] = 0.0
+        w.robot_prev_vel[b] = 0.0
+        w.obs_pos[b] = 0.0
+        w.obs_pos[b, :m] = case.obstacle_pos
+        w.obs_vel[b] = 0.0
+        w.obs_goal[b] = 0.0
+        w.obs_goal[b, :m] = case.obstacle_goal
+        w.obs_prev_pos[b] = w.obs_pos[b]
+        w.obs_prev_vel[b] = 0.0
+        w.obs_mask[b] = False
+        w.obs_mask[b, :m] = True
+        w.step_count[b] = 0
+        w.robot_done[b] = False
+        w.success[b] = False
+        w.collision[b] = False
+        w.timeout[b] = False
+        w.d_min[b] = math.inf
         self._orca.reset_row(b, case.obstacle_pos, case.robot_pos if self.robot_visible else None)
+        self._next["stale"][b] = True
 
     # ------------------------------------------------------------------ step
-    def _action_velocity(self, action: torch.Tensor) -> torch.Tensor:
-        """Validate the action and map it to velocities ``[B, K, 2]`` (float64)."""
+    def _action_velocity(self, action: torch.Tensor) -> np.ndarray:
+        """Validate the action and map it to velocities ``[B, K, 2]`` (a new float64 array)."""
         if self.action_mode == "discrete":
             expected = self._rshape()
             if tuple(action.shape) != expected:
@@ -323,156 +354,280 @@ class CrowdNavEnv(EnvBase):
                 if not torch.isfinite(action).all() or (action != action.round()).any():
                     bad = action[~torch.isfinite(action) | (action != action.round())].flatten()[0].item()
                     raise ValueError(f"action index {bad!r} is not an integer in [0, {self.num_actions - 1}]")
-            a = action.long()
-            if (a < 0).any() or (a >= self.num_actions).any():
-                bad = a[(a < 0) | (a >= self.num_actions)].flatten()[0].item()
+            a = action.detach().long().reshape(-1).cpu().numpy()
+            if a.min() < 0 or a.max() >= self.num_actions:
+                bad = a[(a < 0) | (a >= self.num_actions)][0].item()
                 raise ValueError(f"action index {bad} is out of range [0, {self.num_actions - 1}]")
-            vel = self.action_set[a.reshape(self.B, self.K)]
-        else:
-            expected = self._rshape(2)
-            if tuple(action.shape) != expected:
-                raise ValueError(f"velocity action has shape {tuple(action.shape)}, expected {expected}")
-            if not torch.isfinite(action).all():
-                bad = action[~torch.isfinite(action)].flatten()[0].item()
-                raise ValueError(f"velocity action contains a non-finite value {bad!r}")
-            vel = action.to(torch.float64).reshape(self.B, self.K, 2)
-            speed = torch.linalg.vector_norm(vel, dim=-1, keepdim=True)
-            too_fast = speed > V_PREF * (1 + 1e-6)
-            vel = torch.where(too_fast, vel * (V_PREF / speed.clamp_min(1e-12)), vel)
-        return vel
+            return self._action_set_np[a].reshape(self.B, self.K, 2)
+        expected = self._rshape(2)
+        if tuple(action.shape) != expected:
+            raise ValueError(f"velocity action has shape {tuple(action.shape)}, expected {expected}")
+        if not torch.isfinite(action).all():
+            bad = action[~torch.isfinite(action)].flatten()[0].item()
+            raise ValueError(f"velocity action contains a non-finite value {bad!r}")
+        vel = action.detach().cpu().to(torch.float64).reshape(self.B, self.K, 2)
+        speed = torch.linalg.vector_norm(vel, dim=-1, keepdim=True)
+        too_fast = speed > V_PREF * (1 + 1e-6)
+        return torch.where(too_fast, vel * (V_PREF / speed.clamp_min(1e-12)), vel).numpy()
 
     def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
-        vel = self._action_velocity(tensordict.get(K.ACTION))  # validates before any change
-        active_env = ~self._robot_done.all(-1)  # [B]
-        active = ~self._robot_done  # [B, K]
-        vel = torch.where(active.unsqueeze(-1), vel, torch.zeros_like(vel))
-        rows = active_env.nonzero().flatten().tolist()
+        reward = self._advance(self._action_velocity(tensordict.get(K.ACTION)))  # validates before any change
+        arrays = self._observation_arrays()
+        arrays[K.REWARD] = reward.reshape(self._rshape(1))
+        return self._to_tensordict(arrays)
+
+    def _advance(self, vel: np.ndarray) -> np.ndarray:
+        """One simulator step with the robots' velocities ``vel [B, K, 2]``; the reward ``[B, K]`` (float32).
+
+        ``vel`` is owned by the env from here on (``_action_velocity`` returns a new array).
+        """
+        B, Kr, M, dt, w = self.B, self.K, self.M, self.dt, self._w
+        active = ~w.robot_done  # [B, K]
+        all_active = active.all()
+        if not all_active:
+            vel = np.where(active[..., None], vel, 0.0)
+        rows = list(range(B)) if all_active else np.flatnonzero(active.any(-1)).tolist()
 
         # 1. Obstacles' ORCA velocities from the current state (applied after the checks).
-        new_pos_np = self._obs_pos_np.copy()
-        new_vel_np = self._obs_vel_np.copy()
-        if rows and self.M:
-            pref = preferred_velocity(self._obs_pos, self._obs_goal)
-            rp = self._robot_pos if self.robot_visible else None
-            rv = vel if self.robot_visible else None
-            self._orca.step(rows, pref, rp, rv, new_pos_np, new_vel_np)
+        new_pos = w.obs_pos.copy()
+        new_vel = w.obs_vel.copy()
+        if self.expose_next_state:  # the step taken when the observation was built (_next_arrays)
+            new_pos, new_vel = self._take_next()
+        elif rows and M:
+            pref = torch.from_numpy(_preferred_velocity(w.obs_pos, w.obs_goal))
+            rp = torch.from_numpy(w.robot_pos) if self.robot_visible else None
+            rv = torch.from_numpy(vel) if self.robot_visible else None
+            self._orca.step(rows, pref, rp, rv, new_pos, new_vel)
 
         # 2. Collision and discomfort along the step (commanded robot velocity,
         #    obstacles' current velocity), goal and timeout.
         r_sum = 2 * self._radius
-        rel_pos = self._obs_pos.unsqueeze(1) - self._robot_pos.unsqueeze(2)  # [B, K, M, 2]
-        rel_vel = self._obs_vel.unsqueeze(1) - vel.unsqueeze(2)
-        d = min_distance_over_step(rel_pos, rel_vel, self.dt) - r_sum
-        d = torch.where(self._obs_mask.unsqueeze(1), d, torch.full_like(d, math.inf))
-        d_min = d.min(-1).values if self.M else torch.full((self.B, self.K), math.inf, dtype=torch.float64)
-        if self.K > 1:
-            rr_pos = self._robot_pos.unsqueeze(1) - self._robot_pos.unsqueeze(2)  # [B, K(self), K(other), 2]
-            rr_vel = vel.unsqueeze(1) - vel.unsqueeze(2)
-            drr = min_distance_over_step(rr_pos, rr_vel, self.dt) - r_sum
-            eye = torch.eye(self.K, dtype=torch.bool)
-            drr = torch.where(eye, torch.full_like(drr, math.inf), drr)
-            d_min = torch.minimum(d_min, drr.min(-1).values)
+        if M:
+            rel_pos = w.obs_pos[:, None] - w.robot_pos[:, :, None]  # [B, K, M, 2]
+            rel_vel = w.obs_vel[:, None] - vel[:, :, None]
+            d = _min_distance_over_step(rel_pos, rel_vel, dt) - r_sum
+            d_min = np.where(w.obs_mask[:, None], d, math.inf).min(-1)
+        else:
+            d_min = np.full((B, Kr), math.inf)
+        if Kr > 1:
+            rr_pos = w.robot_pos[:, None] - w.robot_pos[:, :, None]  # [B, K(self), K(other), 2]
+            rr_vel = vel[:, None] - vel[:, :, None]
+            drr = _min_distance_over_step(rr_pos, rr_vel, dt) - r_sum
+            drr[:, np.arange(Kr), np.arange(Kr)] = math.inf
+            d_min = np.minimum(d_min, drr.min(-1))
         collided = d_min < 0
-        reached = torch.linalg.vector_norm(self._robot_pos + vel * self.dt - self._robot_goal, dim=-1) < self._radius
-        timed_out = (self._step_count >= self.timeout_step).unsqueeze(-1).expand(self.B, self.K)
+        moved = w.robot_pos + vel * dt
+        reached = _norm(moved - w.robot_goal) < self._radius
+        timed_out = (w.step_count >= self.timeout_step)[:, None]  # [B, 1]: every robot of the row
 
-        reward = step_reward(reached, collided, d_min, self.dt, self.reward_cfg)
-        reward = torch.where(timed_out | ~active, torch.zeros_like(reward), reward)
-        new_timeout = timed_out & active
-        new_collision = collided & active & ~timed_out
-        new_success = reached & active & ~timed_out & ~collided
+        reward = _step_reward(reached, collided, d_min, dt, self.reward_cfg)
+        if all_active and not timed_out.any():  # the usual step: no flag to mask
+            new_collision, new_success = collided, reached & ~collided
+            finished = reached | collided
+        else:
+            reward = np.where(timed_out | ~active, np.float32(0.0), reward)
+            new_timeout = timed_out & active
+            new_collision = collided & active & ~timed_out
+            new_success = reached & active & ~timed_out & ~collided
+            finished = new_success | new_collision | new_timeout
+            w.timeout |= new_timeout
 
         # 3. Move everyone (the terminal step moves too, as in CrowdNav).
-        act3 = active.unsqueeze(-1)
-        self._robot_prev_pos = torch.where(act3, self._robot_pos, self._robot_prev_pos)
-        self._robot_prev_vel = torch.where(act3, self._robot_vel, self._robot_prev_vel)
-        self._robot_pos = torch.where(act3, self._robot_pos + vel * self.dt, self._robot_pos)
-        self._robot_vel = torch.where(act3, vel, self._robot_vel)
-        if rows:
-            self._obs_prev_pos[rows] = self._obs_pos[rows]
-            self._obs_prev_vel[rows] = self._obs_vel[rows]
-            self._obs_pos_np[rows] = new_pos_np[rows]
-            self._obs_vel_np[rows] = new_vel_np[rows]
-        self._step_count = self._step_count + active_env.long()
-        self._d_min = torch.where(active, d_min, self._d_min)
-        self._success |= new_success
-        self._collision |= new_collision
-        self._timeout |= new_timeout
-        finished = new_success | new_collision | new_timeout
-        self._robot_done |= finished
-        # Parked robots keep zero velocity.
-        self._robot_vel = torch.where(self._robot_done.unsqueeze(-1), torch.zeros_like(self._robot_vel), self._robot_vel)
-
-        out = self._observation(reset=False)
-        out.set(K.REWARD, reward.reshape(self._rshape(1)))
-        return out
+        if all_active:
+            w.robot_prev_pos, w.robot_prev_vel = w.robot_pos, w.robot_vel
+            w.robot_pos, w.robot_vel = moved, vel
+        else:
+            act3 = active[..., None]
+            w.robot_prev_pos = np.where(act3, w.robot_pos, w.robot_prev_pos)
+            w.robot_prev_vel = np.where(act3, w.robot_vel, w.robot_prev_vel)
+            w.robot_pos = np.where(act3, moved, w.robot_pos)
+            w.robot_vel = np.where(act3, vel, w.robot_vel)
+        if len(rows) == B:
+            w.obs_prev_pos, w.obs_prev_vel = w.obs_pos, w.obs_vel
+            w.obs_pos, w.obs_vel = new_pos, new_vel
+        elif rows:
+            w.obs_prev_pos[rows] = w.obs_pos[rows]
+            w.obs_prev_vel[rows] = w.obs_vel[rows]
+            w.obs_pos[rows] = new_pos[rows]
+            w.obs_vel[rows] = new_vel[rows]
+        w.step_count = w.step_count + (active.any(-1) if not all_active else 1)
+        w.d_min = d_min if all_active else np.where(active, d_min, w.d_min)
+        w.success |= new_success
+        w.collision |= new_collision
+        w.robot_done |= finished
+        # Parked robots keep zero velocity (robots parked earlier already have it).
+        if finished.any():
+            w.robot_vel = np.where(w.robot_done[..., None], 0.0, w.robot_vel)
+        return reward
 
     # ------------------------------------------------------------------ obs
-    def _observation(self, reset: bool) -> TensorDictBase:
-        B, Kr, N = self.B, self.K, self.N
-        f32 = torch.float32
-        radius = torch.full((B, Kr), self._radius, dtype=torch.float64)
-        v_pref = torch.full((B, Kr), V_PREF, dtype=torch.float64)
-        theta = torch.full((B, Kr), math.pi / 2, dtype=torch.float64)
-        robot_state = torch.cat(
-            [self._robot_pos, self._robot_vel, radius.unsqueeze(-1), self._robot_goal, v_pref.unsqueeze(-1), theta.unsqueeze(-1)],
-            dim=-1,
-        )
-        idx = self._view_idx
+    def _observation_arrays(self) -> dict[str, np.ndarray]:
+        """The observation of the current state, one new numpy array per key (spec shapes and dtypes).
 
-        def view(robot_part: torch.Tensor, obs_part: torch.Tensor) -> torch.Tensor:
-            agents = torch.cat([robot_part, obs_part], dim=1)  # [B, K + M, ...]
-            return agents[:, idx]  # [B, K, N, ...]
+        Nothing returned aliases the env's state or an earlier observation: TorchRL's
+        rollout stacks the step outputs, and transforms may write into them.
+        """
+        B, Kr, N, w = self.B, self.K, self.N, self._w
+        f32 = np.float32
+        rs = np.empty((B, Kr, 9), dtype=f32)
+        rs[..., 0:2] = w.robot_pos
+        rs[..., 2:4] = w.robot_vel
+        rs[..., 4] = self._radius
+        rs[..., 5:7] = w.robot_goal
+        rs[..., 7] = V_PREF
+        rs[..., 8] = math.pi / 2
+        if Kr == 1:  # the robot sees the obstacles only: no gather, no robot dim
+            pos, vel = w.obs_pos.astype(f32), w.obs_vel.astype(f32)
+            prev_pos, prev_vel = w.obs_prev_pos.astype(f32), w.obs_prev_vel.astype(f32)
+            mask = w.obs_mask.copy()
+            rs = rs.reshape(B, 9)
+            flag_shape = (B, 1)
+        else:
+            idx = self._view_idx
 
-        pos = view(self._robot_pos, self._obs_pos)
-        vel = view(self._robot_vel, self._obs_vel)
-        prev_pos = view(self._robot_prev_pos, self._obs_prev_pos)
-        prev_vel = view(self._robot_prev_vel, self._obs_prev_vel)
-        mask = view(torch.ones(B, Kr, dtype=torch.bool), self._obs_mask)
-        radii = torch.full((B, Kr, N), self._radius, dtype=f32)
-        step = self._step_count.reshape(B, 1, 1).expand(B, Kr, 1)
-        done = self._robot_done.all(-1, keepdim=True)
-        truncated = done & self._timeout.any(-1, keepdim=True)
-        sq = (lambda t: t.squeeze(1)) if Kr == 1 else (lambda t: t)  # noqa: E731
-        pos32 = pos.to(f32)
-        vel32 = vel.to(f32)
-        data = {
-            K.ROBOT_STATE: sq(robot_state.to(f32)),
-            K.OBS_POS: sq(pos32),
-            K.OBS_VEL: sq(vel32),
-            K.OBS_RADIUS: sq(radii),
-            K.OBS_MASK: sq(mask),
-            K.STEP_COUNT: sq(step.clone()),
-            K.EPISODE_TIME: sq((step * self.dt).to(f32)),
-            K.D_MIN: sq(self._d_min.unsqueeze(-1).to(f32)),
-            K.SUCCESS: sq(self._success.unsqueeze(-1).clone()),
-            K.COLLISION: sq(self._collision.unsqueeze(-1).clone()),
-            K.TIMEOUT: sq(self._timeout.unsqueeze(-1).clone()),
-            K.TRUE_POS: sq(pos32.clone()),
-            K.TRUE_VEL: sq(vel32.clone()),
-            K.TRUE_PREV_POS: sq(prev_pos.to(f32)),
-            K.TRUE_PREV_VEL: sq(prev_vel.to(f32)),
-            K.DONE: done.clone(),
+            def view(robot_part: np.ndarray, obs_part: np.ndarray, dtype=f32) -> np.ndarray:
+                agents = np.concatenate([robot_part, obs_part], axis=1)  # [B, K + M, ...]
+                return agents[:, idx].astype(dtype, copy=False)  # [B, K, N, ...] (a new array)
+
+            pos = view(w.robot_pos, w.obs_pos)
+            vel = view(w.robot_vel, w.obs_vel)
+            prev_pos = view(w.robot_prev_pos, w.obs_prev_pos)
+            prev_vel = view(w.robot_prev_vel, w.obs_prev_vel)
+            mask = view(np.ones((B, Kr), dtype=bool), w.obs_mask, dtype=bool)
+            flag_shape = (B, Kr, 1)
+        step = w.step_count.reshape(B, 1).copy() if Kr == 1 else np.repeat(w.step_count.reshape(B, 1, 1), Kr, axis=1)
+        done = w.robot_done.all(-1, keepdims=True)
+        truncated = done & w.timeout.any(-1, keepdims=True)
+        nxt = self._next_arrays() if self.expose_next_state else {}
+        return {
+            K.ROBOT_STATE: rs,
+            K.OBS_POS: pos,
+            K.OBS_VEL: vel,
+            K.OBS_RADIUS: np.full(pos.shape[:-1], self._radius, dtype=f32),
+            K.OBS_MASK: mask,
+            K.STEP_COUNT: step,
+            # int64 * a Python float is float32 arithmetic in torch: the same here.
+            K.EPISODE_TIME: step.astype(f32) * f32(self.dt),
+            K.D_MIN: w.d_min.astype(f32).reshape(flag_shape),
+            K.SUCCESS: w.success.reshape(flag_shape).copy(),
+            K.COLLISION: w.collision.reshape(flag_shape).copy(),
+            K.TIMEOUT: w.timeout.reshape(flag_shape).copy(),
+            K.TRUE_POS: pos.copy(),
+            K.TRUE_VEL: vel.copy(),
+            K.TRUE_PREV_POS: prev_pos,
+            K.TRUE_PREV_VEL: prev_vel,
+            K.DONE: done,
             K.TERMINATED: done & ~truncated,
             K.TRUNCATED: truncated,
+            **nxt,
         }
-        return TensorDict(data, batch_size=self.batch_size, device=self.device)
+
+    # ------------------------------------------------- privileged next state
+    def _fill_next(self) -> None:
+        """Take the next ORCA step of the stale rows (those with an active robot; the others stay)."""
+        nx, w = self._next, self._w
+        stale = nx["stale"]
+        if not stale.any():
+            return
+        nx["pos"][stale] = w.obs_pos[stale]
+        nx["vel"][stale] = w.obs_vel[stale]
+        rows = np.flatnonzero(stale & (~w.robot_done).any(-1)).tolist()
+        if rows and self.M:
+            pref = torch.from_numpy(_preferred_velocity(w.obs_pos, w.obs_goal))
+            self._orca.step(rows, pref, None, None, nx["pos"], nx["vel"])
+        stale[:] = False
+
+    def _next_arrays(self) -> dict[str, np.ndarray]:
+        """``TRUE_NEXT_POS`` / ``TRUE_NEXT_VEL`` (float32 copies) of the next ORCA step."""
+        self._fill_next()
+        return {K.TRUE_NEXT_POS: self._next["pos"].astype(np.float32),
+                K.TRUE_NEXT_VEL: self._next["vel"].astype(np.float32)}
+
+    def _take_next(self) -> tuple[np.ndarray, np.ndarray]:
+        """The obstacles' new positions / velocities for ``_advance`` (copies); every row is stale afterwards."""
+        self._fill_next()
+        nx = self._next
+        nx["stale"][:] = True
+        return nx["pos"].copy(), nx["vel"].copy()
+
+    def _observation(self) -> TensorDictBase:
+        return self._to_tensordict(self._observation_arrays())
+
+    def _to_tensordict(self, arrays: dict[str, np.ndarray]) -> TensorDictBase:
+        data = {k: torch.from_numpy(v) for k, v in arrays.items()}
+        if not self._on_cpu:
+            data = {k: v.to(self.device) for k, v in data.items()}
+        # Shapes and dtypes are the specs' by construction: skip TensorDict's per-entry checks
+        # (TorchRL's own GymLikeEnv builds its step output the same way).
+        return TensorDict._new_unsafe(data, batch_size=self.batch_size, device=self.device)
 
     # ------------------------------------------------------------------ helpers
     @property
     def num_obstacles(self) -> torch.Tensor:
         """Real obstacle count per row ``[B]``."""
-        return self._obs_mask.sum(-1)
+        w = self._w
+        return torch.from_numpy(w.obs_mask.sum(-1))
 
     def true_state(self) -> dict[str, torch.Tensor]:
         """A copy of the world state (float64): for rendering and tests."""
+        w = self._w
         return {
-            "robot_pos": self._robot_pos.clone(),
-            "robot_vel": self._robot_vel.clone(),
-            "robot_goal": self._robot_goal.clone(),
-            "obstacle_pos": self._obs_pos.clone(),
-            "obstacle_vel": self._obs_vel.clone(),
-            "obstacle_goal": self._obs_goal.clone(),
-            "obstacle_mask": self._obs_mask.clone(),
-            "step_count": self._step_count.clone(),
+            "robot_pos": torch.from_numpy(w.robot_pos.copy()),
+            "robot_vel": torch.from_numpy(w.robot_vel.copy()),
+            "robot_goal": torch.from_numpy(w.robot_goal.copy()),
+            "obstacle_pos": torch.from_numpy(w.obs_pos.copy()),
+            "obstacle_vel": torch.from_numpy(w.obs_vel.copy()),
+            "obstacle_goal": torch.from_numpy(w.obs_goal.copy()),
+            "obstacle_mask": torch.from_numpy(w.obs_mask.copy()),
+            "step_count": torch.from_numpy(w.step_count.copy()),
         }
+
+
+class _World:
+    """The world state of every row (numpy; see ``CrowdNavEnv._alloc_state``)."""
+
+    __slots__ = (
+        "robot_pos", "robot_vel", "robot_goal", "robot_prev_pos", "robot_prev_vel",
+        "obs_pos", "obs_vel", "obs_goal", "obs_prev_pos", "obs_prev_vel", "obs_mask",
+        "step_count", "robot_done", "success", "collision", "timeout", "d_min",
+    )
+
+
+def _norm(x: np.ndarray) -> np.ndarray:
+    """``torch.linalg.vector_norm(x, dim=-1)`` of a float64 array (its rounding, not numpy's)."""
+    return torch.linalg.vector_norm(torch.from_numpy(x), dim=-1).numpy()
+
+
+def _preferred_velocity(pos: np.ndarray, goal: np.ndarray) -> np.ndarray:
+    """:func:`.orca.preferred_velocity` on float64 arrays, the same arithmetic."""
+    d = goal - pos
+    n = _norm(d)[..., None]
+    return np.where(n > 1.0, d / np.maximum(n, 1e-12), d)
+
+
+def _step_reward(reached: np.ndarray, collided: np.ndarray, d_min: np.ndarray, dt: float, cfg: RewardConfig) -> np.ndarray:
+    """:func:`torchrl_daecrit.reward.step_reward` on arrays (float32 out), the same arithmetic.
+
+    Only the forms written out here are computed in numpy; any other goes through the torch function.
+    """
+    if cfg.form == "paper":
+        discomfort = -0.1 + cfg.discomfort_factor * d_min
+    elif cfg.form == "crowdnav":
+        discomfort = (d_min - cfg.discomfort_dist) * cfg.discomfort_factor * dt
+    else:
+        t = torch.from_numpy
+        return step_reward(t(reached), t(collided), t(d_min), dt, cfg).numpy()
+    in_danger = (d_min >= 0) & (d_min < cfg.discomfort_dist)
+    r = np.where(in_danger, discomfort, 0.0)
+    r = np.where(reached, cfg.success, r)
+    r = np.where(collided, cfg.collision, r)
+    return r.astype(np.float32)
+
+
+def _min_distance_over_step(rel_pos: np.ndarray, rel_vel: np.ndarray, dt: float) -> np.ndarray:
+    """:func:`torchrl_daecrit.geometry.min_distance_over_step` on float64 arrays, the same arithmetic."""
+    seg = rel_vel * dt
+    seg_len2 = (seg * seg).sum(-1)
+    u = -(rel_pos * seg).sum(-1) / np.maximum(seg_len2, 1e-12)
+    u = np.where(seg_len2 > 0, np.minimum(np.maximum(u, 0.0), 1.0), 0.0)  # torch's clamp(0, 1)
+    return _norm(rel_pos + u[..., None] * seg)

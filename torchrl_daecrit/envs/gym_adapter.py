@@ -11,12 +11,16 @@ velocities, radii, mask), as a ``Dict`` space or, with ``observation="flat"``, o
 float32 vector (robot 9, then N x (px, py, vx, vy, radius, mask)). Actions are
 ``Discrete(81)``. ``info`` holds ``success``, ``collision``, ``timeout``, ``d_min``
 and ``episode_time``; the true obstacle state is not exposed.
+
+The adapter drives the env's simulator step directly (``CrowdNavEnv._advance`` and
+``_observation_arrays``, the code under ``env.step``) and builds numpy observations
+from its arrays, without TorchRL's per-step tensordict work: observations, rewards
+and outcomes are the ones ``env.step`` returns (a test compares them step by step).
 """
 from __future__ import annotations
 
 import gymnasium
 import numpy as np
-import torch
 from gymnasium import spaces
 
 from .. import keys as K
@@ -57,52 +61,48 @@ class CrowdNavGymEnv(gymnasium.Env):
         else:
             self.observation_space = box(9 + 6 * n)
         self.action_space = spaces.Discrete(self._env.num_actions)
-        self._td = None
+        self._started = False
 
-    def _obs(self, td):
-        get = lambda k: td[k][0].numpy()  # noqa: E731
+    def _obs(self, arrays: dict) -> dict | np.ndarray:
+        # The env's arrays are new at every step: rows of them can be handed out as they are.
+        rs, pos, vel = arrays[K.ROBOT_STATE][0], arrays[K.OBS_POS][0], arrays[K.OBS_VEL][0]
+        radius, mask = arrays[K.OBS_RADIUS][0], arrays[K.OBS_MASK][0]
         if self._form == "dict":
-            return {
-                K.ROBOT_STATE: get(K.ROBOT_STATE).astype(np.float32),
-                K.OBS_POS: get(K.OBS_POS).astype(np.float32),
-                K.OBS_VEL: get(K.OBS_VEL).astype(np.float32),
-                K.OBS_RADIUS: get(K.OBS_RADIUS).astype(np.float32),
-                K.OBS_MASK: get(K.OBS_MASK).astype(np.int8),
-            }
-        rows = np.concatenate(
-            [get(K.OBS_POS), get(K.OBS_VEL), get(K.OBS_RADIUS)[:, None], get(K.OBS_MASK)[:, None].astype(np.float32)], -1
-        )
-        return np.concatenate([get(K.ROBOT_STATE), rows.reshape(-1)]).astype(np.float32)
+            return {K.ROBOT_STATE: rs, K.OBS_POS: pos, K.OBS_VEL: vel, K.OBS_RADIUS: radius, K.OBS_MASK: mask.astype(np.int8)}
+        rows = np.concatenate([pos, vel, radius[:, None], mask[:, None].astype(np.float32)], -1)
+        return np.concatenate([rs, rows.reshape(-1)])
 
     @staticmethod
-    def _info(td) -> dict:
+    def _info(arrays: dict) -> dict:
         return {
-            "success": bool(td[K.SUCCESS].item()),
-            "collision": bool(td[K.COLLISION].item()),
-            "timeout": bool(td[K.TIMEOUT].item()),
-            "d_min": float(td[K.D_MIN].item()),
-            "episode_time": float(td[K.EPISODE_TIME].item()),
+            "success": bool(arrays[K.SUCCESS][0, 0]),
+            "collision": bool(arrays[K.COLLISION][0, 0]),
+            "timeout": bool(arrays[K.TIMEOUT][0, 0]),
+            "d_min": float(arrays[K.D_MIN][0, 0]),
+            "episode_time": float(arrays[K.EPISODE_TIME][0, 0]),
         }
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         super().reset(seed=seed)
         if seed is not None:
             self._env.set_seed(seed)
-        self._td = self._env.reset()
-        return self._obs(self._td), self._info(self._td)
+        self._env._reset_rows([0])
+        self._started = True
+        arrays = self._env._observation_arrays()
+        return self._obs(arrays), self._info(arrays)
 
     def step(self, action):
-        if self._td is None:
+        if not self._started:
             raise RuntimeError("call reset() before step()")
         if np.ndim(action) != 0 or not self.action_space.contains(int(action)):
             raise ValueError(f"action {action!r} is not in Discrete({self.action_space.n})")
-        self._td.set(K.ACTION, torch.tensor([int(action)]))
-        out = self._env.step(self._td)["next"]
-        self._td = out
+        env = self._env
+        reward = env._advance(env._action_set_np[[int(action)]].reshape(1, 1, 2))  # a new array (fancy index)
+        arrays = env._observation_arrays()
         return (
-            self._obs(out),
-            float(out[K.REWARD].item()),
-            bool(out[K.TERMINATED].item()),
-            bool(out[K.TRUNCATED].item()),
-            self._info(out),
+            self._obs(arrays),
+            float(reward[0, 0]),
+            bool(arrays[K.TERMINATED][0, 0]),
+            bool(arrays[K.TRUNCATED][0, 0]),
+            self._info(arrays),
         )
