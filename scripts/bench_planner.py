@@ -3,7 +3,12 @@
 Times ``LookaheadPolicy`` (81 actions, one batched value-net forward) on seeded
 synthetic circle-crossing-like scenes for each value net, batch size B and
 obstacle count, with ``torch.set_num_threads(1)``. ``ms_per_decision`` is the
-median wall time of one batched call divided by B (ms per robot per decision).
+median wall time of one batched call divided by B (ms per robot per decision);
+``cpu_ms_per_decision`` the same from the process CPU time (less sensitive to a
+shared machine descheduling the run). ``pyrvo_reference`` is the bare pyrvo call loop
+of one simulator with 6 and 11 agents (``scripts/bench_env.py``), measured in the same
+run; ``ratios`` gives, per net and obstacle count, the largest B's time per decision
+over B = 1's (docs/benchmarks.md: SARL at B = 256 <= 0.5).
 
 Usage:
     python scripts/bench_planner.py --json out/bench_planner.json
@@ -25,6 +30,9 @@ from tensordict import TensorDict
 from torchrl_daecrit import keys as K
 from torchrl_daecrit.models import VALUE_NETS, make_value_net
 from torchrl_daecrit.planning import LookaheadPolicy
+
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+from bench_env import bench_pyrvo_loop  # noqa: E402
 
 
 def make_scene(batch: int, obstacles: int, n_max: int, seed: int) -> TensorDict:
@@ -53,17 +61,18 @@ def make_scene(batch: int, obstacles: int, n_max: int, seed: int) -> TensorDict:
     )
 
 
-def time_case(policy: LookaheadPolicy, td: TensorDict, repeats: int) -> tuple[list[float], float]:
-    """Wall times of ``repeats`` calls, and process CPU time / wall time over them (< 1: descheduled)."""
+def time_case(policy: LookaheadPolicy, td: TensorDict, repeats: int) -> tuple[list[float], float, list[float]]:
+    """Wall times of ``repeats`` calls, process CPU time / wall time over them (< 1: descheduled)
+    and the CPU time of each call."""
     policy(td.clone())  # warm-up
-    times, cpu = [], 0.0
+    times, cpus = [], []
     for _ in range(repeats):
         x = td.clone()
         start, cpu_start = time.perf_counter(), time.process_time()
         policy(x)
         times.append(time.perf_counter() - start)
-        cpu += time.process_time() - cpu_start
-    return times, cpu / sum(times)
+        cpus.append(time.process_time() - cpu_start)
+    return times, sum(cpus) / sum(times), cpus
 
 
 def machine_info() -> dict:
@@ -123,7 +132,7 @@ def main(argv: list[str] | None = None) -> int:
                 n_max = max(n, args.n_max or n)
                 td = make_scene(b, n, n_max, args.seed)
                 repeats = 3 if args.quick else max(3, -(-args.robot_steps // b))
-                times, cpu_over_wall = time_case(policy, td, repeats)
+                times, cpu_over_wall, cpus = time_case(policy, td, repeats)
                 med = statistics.median(times)
                 case = {
                     "net": net,
@@ -132,6 +141,7 @@ def main(argv: list[str] | None = None) -> int:
                     "n_max": n_max,
                     "ms_per_decision": 1e3 * med / b,
                     "min_ms_per_decision": 1e3 * min(times) / b,
+                    "cpu_ms_per_decision": 1e3 * statistics.median(cpus) / b,
                     "ms_per_call": 1e3 * med,
                     "calls": repeats,
                     "cpu_over_wall": cpu_over_wall,
@@ -142,9 +152,29 @@ def main(argv: list[str] | None = None) -> int:
                     f"{net:>9} B={b:<4} obstacles={n:<3} {case['ms_per_decision']:.3f} ms/decision"
                     f" (cpu/wall {cpu_over_wall:.2f})\n"
                 )
+    reference = [bench_pyrvo_loop(agents, 2000, 3) for agents in (6, 11)]
+    for r in reference:
+        sys.stderr.write(f"bare pyrvo loop, one simulator, {r['agents']:2d} agents: {r['steps_per_s']:.0f} steps/s\n")
+    ratios = {}
+    for net in nets:
+        for n in counts:
+            by_b = {c["B"]: c for c in cases if c["net"] == net and c["obstacles"] == n}
+            if 1 in by_b and len(by_b) > 1:
+                top = max(by_b)
+                for key in ("ms_per_decision", "cpu_ms_per_decision"):
+                    name = f"{net}_{n}_obstacles_B{top}_over_B1_{key}"
+                    ratios[name] = by_b[top][key] / by_b[1][key]
+                    sys.stderr.write(f"{name}: {ratios[name]:.3f}\n")
     machine = machine_info()
     machine.update(load_before=list(load_before), load_after=list(os.getloadavg()))
-    out = {"cases": cases, "torch_threads": torch.get_num_threads(), "machine": machine, "argv": sys.argv[1:]}
+    out = {
+        "cases": cases,
+        "ratios": ratios,
+        "pyrvo_reference": reference,
+        "torch_threads": torch.get_num_threads(),
+        "machine": machine,
+        "argv": sys.argv[1:],
+    }
     os.makedirs(os.path.dirname(os.path.abspath(args.json)), exist_ok=True)
     with open(args.json, "w") as f:
         json.dump(out, f, indent=2)

@@ -9,6 +9,13 @@ softmax of ``s`` over the real rows; crowd feature ``c = sum_i w_i h_i``; value
 CrowdNav masks by ``s_i != 0``, which does not mask padding rows; here an explicit
 mask is used for the mean, the softmax and the sum. With no real obstacle the
 weights are all zero, ``c = 0`` and the value is ``mlp3([self, 0])``: finite.
+
+Speed: the per-row layers are memory-bound on a large batch (the lookahead values
+B x 81 states at once: at B = 256 and 10 obstacles every [rows, 100] activation is
+~80 MB, so each bias copy, GEMM and ReLU streams it through memory). ``forward``
+therefore runs the states in chunks of at most ``chunk_rows`` obstacle rows (the
+activations stay in cache) and applies the ReLUs in place. Each state's arithmetic
+is unchanged: a chunk is the same computation on fewer states (docs/benchmarks.md).
 """
 from __future__ import annotations
 
@@ -22,12 +29,16 @@ from .cadrl import mlp
 
 __all__ = ["SARLValue"]
 
+#: Obstacle rows per chunk of ``SARLValue.forward`` (a [rows, 150] float32 activation of ~1.2 MB).
+CHUNK_ROWS = 2048
+
 
 class SARLValue(nn.Module):
     """Self-attention value net with an explicit padding mask.
 
     Args:
         mlp1_dims, mlp2_dims, attention_dims, mlp3_dims: layer sizes (CrowdNav's defaults).
+        chunk_rows: obstacle rows per chunk of a large batch (speed only; module docstring).
     """
 
     def __init__(
@@ -36,8 +47,12 @@ class SARLValue(nn.Module):
         mlp2_dims: Sequence[int] = (100, 50),
         attention_dims: Sequence[int] = (100, 100, 1),
         mlp3_dims: Sequence[int] = (150, 100, 100, 1),
+        chunk_rows: int = CHUNK_ROWS,
     ):
         super().__init__()
+        if isinstance(chunk_rows, bool) or not isinstance(chunk_rows, int) or chunk_rows < 1:
+            raise ValueError(f"chunk_rows must be a positive int, got {chunk_rows!r}")
+        self.chunk_rows = chunk_rows
         if attention_dims[-1] != 1 or mlp3_dims[-1] != 1:
             raise ValueError(
                 f"attention_dims and mlp3_dims must end in 1, got {tuple(attention_dims)} and {tuple(mlp3_dims)}"
@@ -52,19 +67,19 @@ class SARLValue(nn.Module):
         mask = mask.bool().expand(rows.shape[:-1])
         m = mask.unsqueeze(-1)
         rows = torch.where(m, rows, torch.zeros((), dtype=rows.dtype))
-        e = self.mlp1(rows)
+        e = _mlp_(self.mlp1, rows)
         count = mask.sum(-1, keepdim=True).clamp_min(1).unsqueeze(-1).to(e.dtype)
         mean = (e * m).sum(-2, keepdim=True) / count
         # attention([e_i, mean]) with its first layer split: the mean half is computed once per scene.
         first, d = self.attention[0], e.shape[-1]
         pre = nn.functional.linear(e, first.weight[:, :d], first.bias) + nn.functional.linear(mean, first.weight[:, d:])
-        scores = self.attention[1:](pre).squeeze(-1)
+        scores = _mlp_(self.attention[1:], pre).squeeze(-1)
         scores = scores.masked_fill(~mask, float("-inf"))
         top = scores.amax(-1, keepdim=True) if scores.shape[-1] else scores.new_zeros(*scores.shape[:-1], 1)
         top = torch.where(torch.isfinite(top), top, torch.zeros((), dtype=top.dtype))
         w = torch.exp(scores - top) * mask
         w = w / w.sum(-1, keepdim=True).clamp_min(torch.finfo(w.dtype).tiny)
-        return w, self.mlp2(e)
+        return w, _mlp_(self.mlp2, e)
 
     def forward(self, self_state: torch.Tensor, rows: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
         """Value ``[..., 1]`` of ``self_state [..., 6]``, ``rows [..., N, 13]``, ``mask [..., N]``."""
@@ -73,6 +88,33 @@ class SARLValue(nn.Module):
                 f"expected self_state [..., {SELF_STATE_DIM}] and rows [..., N, {JOINT_STATE_DIM}], "
                 f"got {tuple(self_state.shape)} and {tuple(rows.shape)}"
             )
+        lead, n = rows.shape[:-2], rows.shape[-2]
+        states = lead.numel()
+        per_chunk = max(1, self.chunk_rows // max(n, 1))
+        if states <= per_chunk:
+            return self._value(self_state, rows, mask)
+        # Flatten the batch dims and value the states chunk by chunk (module docstring).
+        self_state = self_state.expand(*lead, SELF_STATE_DIM).reshape(states, SELF_STATE_DIM)
+        mask = mask.expand(rows.shape[:-1]).reshape(states, n)
+        rows = rows.reshape(states, n, JOINT_STATE_DIM)
+        out = torch.cat(
+            [
+                self._value(self_state[i : i + per_chunk], rows[i : i + per_chunk], mask[i : i + per_chunk])
+                for i in range(0, states, per_chunk)
+            ]
+        )
+        return out.reshape(*lead, 1)
+
+    def _value(self, self_state: torch.Tensor, rows: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
         w, h = self.attention_weights(rows, mask)
         crowd = (w.unsqueeze(-1) * h).sum(-2)
         return self.mlp3(torch.cat([self_state, crowd], -1))
+
+
+def _mlp_(layers: nn.Sequential, x: torch.Tensor) -> torch.Tensor:
+    """``layers(x)`` for a Linear/ReLU stack (``cadrl.mlp``), each ReLU in place: the same values, one
+    buffer fewer. A ReLU only ever sees a tensor made here (a layer's output, or ``pre`` for the
+    ReLU that starts ``attention[1:]``), never a caller's input."""
+    for layer in layers:
+        x = torch.relu_(x) if isinstance(layer, nn.ReLU) else layer(x)
+    return x
