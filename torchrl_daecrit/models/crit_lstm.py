@@ -64,6 +64,12 @@ class SortedLSTMValue(nn.Module):
         lead, n = rows.shape[:-2], rows.shape[-2]
         if n == 0:
             return rows.new_zeros(*lead, self.hidden)
+        seq, length = self._sorted_sequences(rows, mask)
+        return self._encode_sorted(seq, length).reshape(*lead, self.hidden)
+
+    def _sorted_sequences(self, rows: torch.Tensor, mask: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """Sorted rows sequence-first ``[N, M, 13]`` (real rows first, zeros after) and lengths ``[M]``."""
+        lead, n = rows.shape[:-2], rows.shape[-2]
         mask = mask.bool().expand(*lead, n)
         rows = torch.where(mask.unsqueeze(-1), rows, torch.zeros((), dtype=rows.dtype))
         idx = self._order_fn(rows, mask)
@@ -71,7 +77,10 @@ class SortedLSTMValue(nn.Module):
         flat = rows.reshape(-1, n, JOINT_STATE_DIM).transpose(0, 1)
         idx = idx.reshape(-1, n).t()
         seq = flat.gather(0, idx.unsqueeze(-1).expand(-1, -1, JOINT_STATE_DIM))
-        length = mask.reshape(-1, n).sum(-1)
+        return seq, mask.reshape(-1, n).sum(-1)
+
+    def _encode_sorted(self, seq: torch.Tensor, length: torch.Tensor) -> torch.Tensor:
+        """``[M, hidden]`` of sorted sequences ``seq [N, M, 13]`` with ``length [M]`` real rows."""
         # Length buckets: sequences sorted by length, each chunk runs only as many LSTM steps as
         # its longest member (the steps after a sequence's last real row never reach its output).
         uniform = bool(length.min() == length.max())
@@ -80,8 +89,27 @@ class SortedLSTMValue(nn.Module):
         h = torch.cat([self._last_output(s, l) for s, l in zip(seq_s.split(self.chunk, 1), len_s.split(self.chunk))])
         if order is not None:
             h = h[torch.argsort(order)]  # back to the input order
-        h = torch.where((length > 0).unsqueeze(-1), h, torch.zeros((), dtype=h.dtype))
-        return h.reshape(*lead, self.hidden)
+        return torch.where((length > 0).unsqueeze(-1), h, torch.zeros((), dtype=h.dtype))
+
+    # Training path (training.learner): the sort key is a function of the state alone (criticality or
+    # distance of the rows, no weights), so the sorted sequences are built once per stored state and
+    # an update batch runs only the LSTM and the MLP, with the same arithmetic as ``forward``.
+    def prepare_inputs(self, self_state: torch.Tensor, rows: torch.Tensor, mask: torch.Tensor) -> dict:
+        """Weight-free inputs of :meth:`value_from_inputs` for ``[M]`` states: ``self_state [M, 6]``,
+        the sorted rows batch-first ``seq [M, N, 13]`` and ``length [M]``."""
+        n = rows.shape[-2]
+        if n == 0:
+            return {"self_state": self_state, "seq": rows, "length": mask.sum(-1)}
+        seq, length = self._sorted_sequences(rows, mask)
+        return {"self_state": self_state, "seq": seq.transpose(0, 1), "length": length}
+
+    def value_from_inputs(self, self_state: torch.Tensor, seq: torch.Tensor, length: torch.Tensor) -> torch.Tensor:
+        """``forward`` on :meth:`prepare_inputs`' output (rows of ``[M]`` states): value ``[M, 1]``."""
+        if seq.shape[-2] == 0:
+            h = seq.new_zeros(seq.shape[0], self.hidden)
+        else:
+            h = self._encode_sorted(seq.transpose(0, 1), length)
+        return self.mlp(torch.cat([self_state, h], -1))
 
     def _last_output(self, seq: torch.Tensor, length: torch.Tensor) -> torch.Tensor:
         """Output at each sequence's last real row, running ``max(length)`` LSTM steps."""

@@ -128,5 +128,6 @@ def restore_state(path: Path, cfg: dict, learner: Learner) -> dict:
     learner.explorer.set_epsilon(ex["eps"])
     learner.explorer.generator.set_state(ex["generator"])
     learner.updater.counter = payload["updater_counter"]
+    learner.invalidate_cache()  # new buffer rows and target params: the update cache is rebuilt
     torch.set_rng_state(payload["torch_rng"])
     return state
