@@ -107,6 +107,7 @@ def test_overrides_and_defaults_are_paper_values():
     assert cfg["rl"]["batches_per_episode"] == 100 and cfg["rl"]["target_update"] == 50
     assert cfg["rl"]["eps_start"] == 0.5 and cfg["rl"]["eps_end"] == 0.1 and cfg["rl"]["eps_decay"] == 4000
     assert cfg["imitation"]["lr"] == 0.01 and cfg["rl"]["lr"] == 0.001 and cfg["rl"]["capacity"] == 100000
+    assert cfg["rl"]["async"] is False  # strictly synchronous unless asked for
 
 
 def test_target_network_copied_every_target_update_episodes(tmp_path):
@@ -150,6 +151,24 @@ def test_tiny_recipe_runs_end_to_end(tmp_path):
     ea.Reload()
     tags = set(ea.Tags()["scalars"])
     assert {"il/loss", "train/loss", "train/success", "train/epsilon", "train/episodes_per_s", "val/success"} <= tags
+    assert {e.value for e in ea.Scalars("train/policy_lag_updates")} == {0.0}  # synchronous: no lag
+
+
+def test_async_sampling_trains_with_a_bounded_policy_lag(tmp_path):
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    from torchrl_daecrit.training.value_rl import ValueTrainer
+
+    cfg = load_recipe(TINY, ["rl.async=true", "validation.every=0", "final_eval.cases=0"])
+    meta = ValueTrainer(cfg, tmp_path, quiet=True).run()
+    assert meta["episodes"] >= 16 and meta["updates"] > 0
+    ea = EventAccumulator(str(tmp_path / "tb"))
+    ea.Reload()
+    lags = [e.value for e in ea.Scalars("train/policy_lag_updates")]
+    per_batch = cfg["env"]["batch"] * cfg["rl"]["batches_per_episode"]  # updates per collected batch
+    # the sampler collects the next batch while the learner updates: behind by one batch's updates, at most two
+    assert max(lags) > 0 and max(lags) <= 2 * per_batch, lags
+    assert all(torch.isfinite(torch.tensor([e.value for e in ea.Scalars("train/loss")])))
 
 
 def _logged_episodes(tb_dir: Path) -> int:
