@@ -178,7 +178,7 @@ def test_contract_with_real_env_and_attack():
 
 
 def test_swap_is_one_line_and_registry_names():
-    assert set(DEFENSE_NAMES) == {"none", "dae", "kalman", "ssr", "pid_piper", "delorean", "deployable"}
+    assert set(DEFENSE_NAMES) == {"none", "dae", "kalman", "ssr", "pid_piper", "delorean", "deployable", "robust"}
     kinds = {"none": NoDefense, "dae": DAEDefense, "kalman": KalmanDefense, "ssr": SSRDefense,
              "pid_piper": PIDPiperDefense, "delorean": DeloreanDefense}
     for name, cls in kinds.items():

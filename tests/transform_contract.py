@@ -64,6 +64,7 @@ CASES: dict[str, Callable[[], Transform]] = {
     "attack_mixture_per_episode": lambda: dae_training_mixture(seed=0, per="episode"),
     **{f"defense_{n}": (lambda n=n: make_defense(n)) for n in DEFENSE_NAMES if n != "dae"},
     **{f"defense_dae_{h}": (lambda h=h: make_defense("dae", history=h)) for h in ("oracle", "received", "recursive")},
+    "defense_robust_lidar": lambda: make_defense("robust", sensing="lidar"),
     "sensing_noise": lambda: GaussianNoise(sigma_pos=0.1, sigma_vel=0.1, seed=0),
     "sensing_velocity_bias": lambda: VelocityBias(0.2, seed=0),
     "sensing_dropout": lambda: Dropout(0.3, seed=0),

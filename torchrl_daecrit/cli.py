@@ -31,7 +31,7 @@ __all__ = ["main", "build_parser"]
 #: evaluation.config.PLANNERS
 PLANNERS = ("orca", "crit_lstm", "lstm_rl", "sarl", "cadrl")
 #: defenses.registry.DEFENSE_NAMES
-DEFENSES = ("none", "dae", "kalman", "ssr", "pid_piper", "delorean", "deployable")
+DEFENSES = ("none", "dae", "kalman", "ssr", "pid_piper", "delorean", "deployable", "robust")
 #: attacks.registry.ATTACKS (the Sec. VII attacks and the held-out ones, attacks.registry.HELD_OUT)
 ATTACKS = ("none", "biased", "percentage", "zero", "delay", "rotation", "physical_removal",
            "slow_drift", "freeze", "ghost_offset", "repel")

@@ -2,7 +2,7 @@
 
 Swap in one line: ``defense=KalmanDefense()`` instead of
 ``defense=DAEDefense.from_checkpoint("checkpoints/dae.pt")``, or by name with
-:func:`make_defense` (``none|dae|kalman|ssr|pid_piper|delorean|deployable``).
+:func:`make_defense` (``none|dae|kalman|ssr|pid_piper|delorean|deployable|robust``).
 """
 from __future__ import annotations
 
@@ -12,6 +12,7 @@ from torchrl_daecrit.defenses.delorean import DeloreanDefense
 from torchrl_daecrit.defenses.deployable import DeadReckoningModel, GatedDeadReckoning
 from torchrl_daecrit.defenses.kalman import KalmanDefense
 from torchrl_daecrit.defenses.pid_piper import PIDPiperDefense, PIDPiperLSTM
+from torchrl_daecrit.defenses.robust import RobustParams, RobustTracker
 from torchrl_daecrit.defenses.registry import DEFENSE_NAMES, make_defense, shipped_checkpoint
 from torchrl_daecrit.defenses.ssr import SSRDefense, SSRModel
 
@@ -28,6 +29,8 @@ __all__ = [
     "PIDPiperDefense",
     "PIDPiperLSTM",
     "PositionDefense",
+    "RobustParams",
+    "RobustTracker",
     "SSRDefense",
     "SSRModel",
     "dae_loss",

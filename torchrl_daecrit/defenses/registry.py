@@ -1,6 +1,6 @@
 """Defense names for CLI flags and recipes: ``make_defense(name, **kw)``.
 
-``--defense none|dae|kalman|ssr|pid_piper|delorean|deployable``. Learned defenses load the
+``--defense none|dae|kalman|ssr|pid_piper|delorean|deployable|robust``. Learned defenses load the
 shipped checkpoints in ``checkpoints/`` (found by :mod:`torchrl_daecrit.resources`) unless ``checkpoint=`` names another
 file; ``checkpoint=None`` means no checkpoint (Kalman/SSR/deployable then use the
 kinematic model A = I, B = dt I; the DAE and PID-Piper need one).
@@ -16,6 +16,7 @@ from torchrl_daecrit.defenses.delorean import DeloreanDefense
 from torchrl_daecrit.defenses.deployable import GatedDeadReckoning
 from torchrl_daecrit.defenses.kalman import KalmanDefense
 from torchrl_daecrit.defenses.pid_piper import PIDPiperDefense
+from torchrl_daecrit.defenses.robust import RobustTracker
 from torchrl_daecrit.defenses.ssr import SSRDefense
 from torchrl_daecrit.resources import shipped_file
 from torchrl_daecrit.errors import ConfigError
@@ -24,8 +25,8 @@ __all__ = ["DEFENSE_NAMES", "SHIPPED_CHECKPOINTS", "make_defense", "shipped_chec
 
 #: name -> the shipped checkpoint file it loads by default.
 SHIPPED_CHECKPOINTS = {"dae": "dae.pt", "kalman": "ssr.pt", "ssr": "ssr.pt", "pid_piper": "pid_piper.pt",
-                       "deployable": "deployable.pt"}
-DEFENSE_NAMES = ("none", "dae", "kalman", "ssr", "pid_piper", "delorean", "deployable")
+                       "deployable": "deployable.pt", "robust": "robust.pt"}
+DEFENSE_NAMES = ("none", "dae", "kalman", "ssr", "pid_piper", "delorean", "deployable", "robust")
 _DEFAULT = "shipped"
 
 
@@ -65,6 +66,10 @@ def make_defense(name: str, checkpoint: str | Path | None = _DEFAULT, **kwargs: 
         if checkpoint is None:
             return GatedDeadReckoning(**kwargs)
         return GatedDeadReckoning.from_checkpoint(checkpoint, **kwargs)
+    if name == "robust":  # fitted noise table per sensing preset (sensing= picks the row)
+        if checkpoint is None:
+            raise ConfigError("defense 'robust' needs its fitted table (checkpoints/robust.pt), got checkpoint=None")
+        return RobustTracker.from_checkpoint(checkpoint, **kwargs)
     if checkpoint is None:
         raise ConfigError(f"defense {name!r} is learned and needs a checkpoint file, got checkpoint=None")
     if name == "dae":

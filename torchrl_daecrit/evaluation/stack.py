@@ -214,6 +214,8 @@ def eval_stack_kwargs(cfg, set_index: int) -> dict:
             d["history"] = cfg.dae_history
         if cfg.defense == "delorean":
             d.update(attack_start=cfg.attack_start, attack_end=cfg.attack_end)
+        if cfg.defense == "robust":  # its fitted noise model is per sensing preset
+            d["sensing"] = cfg.sensing
         d.update(cfg.defense_options)
         kw["defense"] = cfg.defense
         kw["defense_options"] = d

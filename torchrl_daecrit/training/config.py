@@ -7,7 +7,7 @@ recipe's ``stage`` key and validates the recipe with that stage's schema:
 * value training (no ``stage`` key, or ``stage: value``): nested keys of
   :data:`DEFAULTS`, dotted overrides (``rl.episodes=500``), run by
   :class:`~torchrl_daecrit.training.value_rl.ValueTrainer`;
-* defense fits (``stage: dae``; ``model`` dae, ssr, pid_piper or deployable):
+* defense fits (``stage: dae``; ``model`` dae, ssr, pid_piper, deployable or robust):
   the flat keys of :data:`FIT_DEFAULTS`, run by
   :func:`~torchrl_daecrit.training.fit_stage.run_fit`.
 
@@ -127,14 +127,14 @@ _NULLABLE = {"defense.checkpoint", "init.checkpoint"}
 #: Keys whose value must be strictly greater than the range's lower bound.
 _POSITIVE = {"imitation.lr", "rl.lr"}
 #: Defenses that load a checkpoint file.
-_DEFENSES_WITH_CHECKPOINT = ("dae", "kalman", "ssr", "pid_piper", "deployable")
+_DEFENSES_WITH_CHECKPOINT = ("dae", "kalman", "ssr", "pid_piper", "deployable", "robust")
 _NAME = re.compile(r"[A-Za-z0-9][A-Za-z0-9_.-]*")
 
 #: Keys of a defense-fit recipe (``stage: dae``) and their defaults.
 FIT_DEFAULTS: dict[str, Any] = {
     "stage": "dae",
     "name": None,  # run name (TensorBoard experiment); default: the model
-    "model": "dae",  # dae | ssr | pid_piper | deployable
+    "model": "dae",  # dae | ssr | pid_piper | deployable | robust
     "out": None,  # checkpoint path (required)
     "samples": 138_500,  # training samples (paper: 138,500)
     "val_samples": 20_000,
@@ -146,7 +146,7 @@ FIT_DEFAULTS: dict[str, Any] = {
     "tensorboard": None,  # TensorBoard folder for the losses
 }
 #: Models a fit recipe can name.
-FIT_MODELS = ("dae", "ssr", "pid_piper", "deployable")
+FIT_MODELS = ("dae", "ssr", "pid_piper", "deployable", "robust")
 #: ``stage:`` values of a recipe: value training (also: no ``stage`` key) and the defense fits.
 STAGES = ("value", "dae")
 

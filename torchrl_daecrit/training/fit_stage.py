@@ -2,7 +2,7 @@
 
 Collects clean ORCA data (:func:`~.orca_data.collect_orca_data`, training seed
 ``data_seed``, validation ``data_seed + 1``), runs the recipe's fit
-(:mod:`.fit_dae`, :mod:`.fit_ssr`, :mod:`.fit_pid_piper`, :mod:`.fit_deployable`)
+(:mod:`.fit_dae`, :mod:`.fit_ssr`, :mod:`.fit_pid_piper`, :mod:`.fit_deployable`, :mod:`.fit_robust`)
 and writes the checkpoint ``out`` with a ``.json`` sidecar next to it (the
 command, the config, the commit, data summaries, timings and the fit report).
 The recipe keys are :data:`~.config.FIT_DEFAULTS`, validated by
@@ -60,6 +60,11 @@ def _fit(cfg: dict, train, val, logger) -> tuple[object, dict, dict]:
         from .fit_deployable import fit_deployable
 
         model, report = fit_deployable(train, val)
+        return model, report, report["summary"]
+    if cfg["model"] == "robust":
+        from .fit_robust import fit_robust
+
+        model, report = fit_robust(train, val)
         return model, report, report["summary"]
     from .fit_ssr import fit_ssr
 

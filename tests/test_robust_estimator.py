@@ -1,0 +1,213 @@
+"""The robust tracker (``--defense robust``, docs/robust-estimator.md): filter accuracy, gate, re-acquisition,
+coasting, finiteness, the fitted table and its wiring."""
+from __future__ import annotations
+
+import math
+
+import pytest
+import torch
+from tensordict import TensorDict
+
+from torchrl_daecrit import keys as K
+from torchrl_daecrit.defenses import RobustParams, RobustTracker, make_defense
+from torchrl_daecrit.defenses.robust import CHI2_2_999, load_param_table, save_param_table
+from torchrl_daecrit.errors import ConfigError
+
+DT = 0.25
+LIDAR = RobustParams(sigma_pos=0.05, sigma_vel=0.1, sigma_acc=0.1, gate=CHI2_2_999, dv_max=2.5, bias_gate=30.0)
+
+
+def _obs(pos, vel, t, detected=None, radius=0.3):
+    b, n = pos.shape[:2]
+    td = TensorDict({K.OBS_POS: pos.float(), K.OBS_VEL: vel.float(), K.OBS_MASK: torch.ones(b, n, dtype=torch.bool),
+                     K.OBS_RADIUS: torch.full((b, n), radius), K.STEP_COUNT: torch.full((b, 1), t)}, [b])
+    if detected is not None:
+        td.set(K.OBS_DETECTED, detected)
+    return td
+
+
+def _run(tracker, pos, vel, detected=None):
+    """Feeds ``[T, B, N, 2]`` measurements step by step (offline use); returns the output tensordicts."""
+    out, state = [], {}
+    for t in range(pos.shape[0]):
+        td = _obs(pos[t], vel[t], t, None if detected is None else detected[t])
+        for k, v in state.items():
+            td.set(k, v)
+        td = tracker(td)
+        state = {k: td.get(k) for k in tracker.state_keys}
+        out.append(td)
+    return out
+
+
+def _cv_target(T, B, N=1, v=(0.6, -0.3), p0=(-2.0, 1.0)):
+    t = torch.arange(T, dtype=torch.float64).reshape(T, 1, 1, 1)
+    v = torch.tensor(v, dtype=torch.float64)
+    pos = (torch.tensor(p0, dtype=torch.float64) + DT * t * v).expand(T, B, N, 2).clone()
+    vel = v.expand(T, B, N, 2).clone()
+    return pos, vel
+
+
+def test_tracks_a_constant_velocity_target_under_noise():
+    g = torch.Generator().manual_seed(0)
+    T, B = 60, 200
+    pos, vel = _cv_target(T, B)
+    noisy_p = pos + 0.05 * torch.randn(pos.shape, generator=g, dtype=torch.float64)
+    noisy_v = vel + 0.1 * torch.randn(vel.shape, generator=g, dtype=torch.float64)
+    out = _run(RobustTracker(LIDAR, radius_k=0.0), noisy_p, noisy_v)
+    est = torch.stack([o[K.OBS_POS] for o in out[20:]]).double()
+    rms = (est - pos[20:]).pow(2).sum(-1).mean().sqrt()
+    raw = (noisy_p[20:] - pos[20:]).pow(2).sum(-1).mean().sqrt()
+    # Steady-state SD per axis of this filter is about 0.03 m (< sigma_pos = 0.05): rms over 2 axes ~0.045.
+    assert rms < 0.06 and rms < 0.75 * raw, (float(rms), float(raw))
+    v_est = torch.stack([o[K.OBS_VEL] for o in out[20:]]).double()
+    assert (v_est - vel[20:]).pow(2).sum(-1).mean().sqrt() < 0.1  # filtered velocity beats the raw 0.14
+
+
+def test_gate_rejects_an_impossible_jump_and_accepts_honest_noise():
+    g = torch.Generator().manual_seed(1)
+    T, B = 30, 2000
+    pos, vel = _cv_target(T, B)
+    noisy_p = pos + 0.05 * torch.randn(pos.shape, generator=g, dtype=torch.float64)
+    noisy_v = vel + 0.1 * torch.randn(vel.shape, generator=g, dtype=torch.float64)
+    jumped = noisy_p.clone()
+    jumped[15, :10] += torch.tensor([2.0, 0.0], dtype=torch.float64)  # 8 m/s for one step: impossible
+    out = _run(RobustTracker(LIDAR), jumped, noisy_v)
+    assert out[15][K.DEFENSE_ACTIVE][:10].all()
+    assert (out[15][K.OBS_POS][:10].double() - pos[15, :10]).norm(dim=-1).max() < 0.3
+    rejected = torch.stack([o[K.DEFENSE_ACTIVE] for o in out[1:]])[:, 10:]
+    rate = rejected.float().mean().item()
+    assert rate < 0.005, rate  # chi-square 99.9 % gate: ~0.1 % of honest innovations rejected
+
+
+def test_corrupted_first_fix_is_reacquired_within_k_steps():
+    pos, vel = _cv_target(20, 4)
+    recv = pos.clone()
+    recv[0] += torch.tensor([3.0, -2.0], dtype=torch.float64)  # corrupted first fix
+    recv[1] += torch.tensor([-4.0, 1.0], dtype=torch.float64)  # and a junk one (inconsistent with it)
+    tracker = RobustTracker(LIDAR, reacquire=4)
+    out = _run(tracker, recv, vel)
+    err = [(o[K.OBS_POS].double() - pos[t]).norm(dim=-1).max().item() for t, o in enumerate(out)]
+    assert err[1] > 1.0
+    # clean, mutually consistent measurements from step 2: re-acquired after `reacquire` of them
+    assert max(err[2 + tracker.reacquire - 1:]) < 0.02, err
+    assert bool(out[-1][tracker.state_key("confirmed")].all())
+
+
+def test_ghost_offset_from_step_one_does_not_capture_the_first_fix():
+    pos, vel = _cv_target(30, 4)
+    recv = pos.clone()
+    recv[1:] += torch.tensor([1.0, 0.0], dtype=torch.float64)  # consistent with the velocities
+    out = _run(RobustTracker(LIDAR), recv, vel)
+    assert max((o[K.OBS_POS].double() - pos[t]).norm(dim=-1).max().item() for t, o in enumerate(out)) < 0.02
+
+
+def test_white_noise_attack_from_step_zero_averages_out():
+    g = torch.Generator().manual_seed(2)
+    pos, vel = _cv_target(80, 200)
+    recv = pos + torch.randn(pos.shape, generator=g, dtype=torch.float64)  # biased N(0, I) from step 0
+    out = _run(RobustTracker(LIDAR), recv, vel)
+    err_raw = (recv[60:] - pos[60:]).norm(dim=-1).mean()
+    err = (torch.stack([o[K.OBS_POS] for o in out[60:]]).double() - pos[60:]).norm(dim=-1).mean()
+    assert err < 0.25 * err_raw, (float(err), float(err_raw))
+
+
+def test_missing_detections_coast_with_growing_uncertainty():
+    pos, vel = _cv_target(20, 3)
+    recv, rv = pos.clone(), vel.clone()
+    det = torch.ones(20, 3, 1, dtype=torch.bool)
+    det[8:14] = False
+    recv[8:14] = float("nan")
+    rv[8:14] = float("nan")
+    tracker = RobustTracker(LIDAR, radius_k=2.0, radius_cap=1.0)
+    out = _run(tracker, recv, rv, det)
+    for t in range(8, 14):
+        assert torch.isfinite(out[t][K.OBS_POS]).all() and torch.isfinite(out[t][K.OBS_VEL]).all()
+        assert (out[t][K.OBS_POS].double() - pos[t]).norm(dim=-1).max() < 0.05  # coasts on the prediction
+    sig = [out[t][tracker.state_key("sigma")][0, 0].item() for t in range(7, 14)]
+    assert all(b > a for a, b in zip(sig, sig[1:])), sig
+    radius = [out[t][K.OBS_RADIUS][0, 0].item() for t in (7, 13)]
+    assert radius[1] > radius[0] > 0.3
+    assert out[13][K.OBS_RADIUS][0, 0].item() == pytest.approx(0.3 + 2.0 * sig[-1], rel=1e-5)
+
+
+def test_radius_inflation_is_capped():
+    pos, vel = _cv_target(3, 2)
+    tracker = RobustTracker(LIDAR, radius_k=1e6, radius_cap=0.25)
+    out = _run(tracker, pos, vel)
+    assert torch.allclose(out[-1][K.OBS_RADIUS], torch.full((2, 1), 0.55))
+    plain = _run(RobustTracker(LIDAR, radius_k=0.0), pos, vel)
+    assert torch.equal(plain[-1][K.OBS_RADIUS], torch.full((2, 1), 0.3))
+
+
+@pytest.mark.parametrize("bad", [math.nan, math.inf, -math.inf, 1e30])
+def test_stays_finite_under_nan_inf_and_huge_inputs(bad):
+    g = torch.Generator().manual_seed(3)
+    pos, vel = _cv_target(12, 4, N=3)
+    pos = pos + 0.05 * torch.randn(pos.shape, generator=g, dtype=torch.float64)
+    pos[3:, 0] = bad
+    vel[5:, 1] = bad
+    pos[7, 2, 0] = bad
+    vel[7, 2, 1] = bad
+    out = _run(RobustTracker(LIDAR), pos, vel)
+    for o in out:
+        for k in (K.OBS_POS, K.OBS_VEL, K.OBS_RADIUS):
+            assert torch.isfinite(o[k]).all(), k
+        for k in ("x", "P", "sigma"):
+            assert torch.isfinite(o[RobustTracker(LIDAR).state_key(k)]).all(), k
+    assert (out[-1][K.OBS_VEL].norm(dim=-1) <= 2.0 + 1e-5).all()  # the physical speed limit
+
+
+def test_fitted_table_reloads_exactly(tmp_path):
+    table = {"ideal": RobustParams(0.0, 0.0, 0.1022, 13.8155, 2.52, 13.8155),
+             "lidar": RobustParams(0.05, 0.1, 0.1022049838947, 13.81551055796, 2.519949139820674, 30.77206974734)}
+    save_param_table(tmp_path / "r.pt", table)
+    back = load_param_table(tmp_path / "r.pt")
+    assert back == table and list(back) == list(table)
+    shipped = load_param_table(make_defense.__globals__["shipped_checkpoint"]("robust"))
+    assert set(shipped) == {"ideal", "lidar", "radar", "broadcast"}
+    for name, params in shipped.items():
+        assert make_defense("robust", sensing=name).params == params
+        assert params.gate >= CHI2_2_999
+
+
+def test_table_errors_are_config_errors(tmp_path):
+    with pytest.raises(ConfigError, match="'sonar'"):
+        make_defense("robust", sensing="sonar")
+    with pytest.raises(ConfigError, match="checkpoint=None"):
+        make_defense("robust", checkpoint=None)
+    with pytest.raises(ConfigError, match="confirm"):
+        make_defense("robust", confirm=0)
+    with pytest.raises(ConfigError, match="sigma_acc"):
+        RobustParams(0.05, 0.1, -1.0)
+    torch.save({"schema": "torchrl_daecrit.robust", "version": 1, "config": {"presets": ["a"], "columns": ["x"]},
+                "state_dict": {"params": torch.zeros(1, 1)}, "meta": {}}, tmp_path / "bad.pt")
+    with pytest.raises(ConfigError, match="bad.pt"):
+        load_param_table(tmp_path / "bad.pt")
+
+
+def test_mixture_picks_the_noisiest_preset():
+    tracker = make_defense("robust", sensing=["ideal", "broadcast", "lidar"])
+    assert tracker.params == make_defense("robust", sensing="broadcast").params
+
+
+def test_eval_config_hands_its_sensing_preset_to_the_tracker():
+    from torchrl_daecrit.evaluation.config import EvalConfig
+    from torchrl_daecrit.evaluation.stack import eval_stack_kwargs, stack_transforms
+
+    cfg = EvalConfig(planner="crit_lstm", defense="robust", sensing="radar")
+    ts = stack_transforms(**eval_stack_kwargs(cfg, 0))
+    assert isinstance(ts[-1], RobustTracker)
+    assert ts[-1].params == make_defense("robust", sensing="radar").params
+
+
+def test_fit_gives_every_preset_and_a_consistent_filter():
+    from torchrl_daecrit.training.fit_robust import RobustFitConfig, fit_robust
+    from torchrl_daecrit.training.orca_data import collect_orca_data
+
+    train = collect_orca_data(1500, seed=0, batch_size=8, chunk_steps=40)
+    val = collect_orca_data(1500, seed=1, batch_size=8, chunk_steps=40)
+    table, report = fit_robust(train, val, RobustFitConfig(presets=["ideal", "lidar"]))
+    assert list(table) == ["ideal", "lidar"]
+    assert table["lidar"].sigma_pos == 0.05 and table["lidar"].sigma_acc > 0
+    assert 1.5 < report["presets"]["lidar"]["val_nis_mean"] < 2.5  # consistent: E[NIS] = 2 dof
+    assert report["presets"]["lidar"]["val_rejected_at_gate"] < 0.01
