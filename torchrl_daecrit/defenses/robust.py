@@ -166,8 +166,8 @@ class RobustTracker(PositionDefense):
     default_prefix = "rt"
 
     def __init__(self, params: RobustParams | None = None, *, table: Mapping[str, RobustParams] | None = None,
-                 sensing="ideal", confirm: int = 3, reacquire: int = 6, reacquire_window: int = 20, radius_k: float = 1.0, radius_cap: float = 0.3,
-                 bias_alpha: float = 0.1, **kwargs) -> None:
+                 sensing="ideal", confirm: int = 3, reacquire: int = 6, reacquire_window: int = 20,
+                 radius_k: float = 2.0, radius_cap: float = 0.3, bias_alpha: float = 0.1, **kwargs) -> None:
         super().__init__(**kwargs)
         if params is None:
             params = self._pick(table, sensing)
@@ -214,7 +214,8 @@ class RobustTracker(PositionDefense):
     def state_shapes(self):
         f, i, b = torch.float64, torch.int64, torch.bool
         return {"x": ((4,), f), "P": ((4, 4), f), "hits": ((), i), "miss": ((), i), "confirmed": ((), b),
-                "ch": ((2,), f), "ch_hits": ((), i), "starts": ((), i), "jw": ((), b), "bias": ((2,), f), "avg": ((2,), f), "avg_n": ((), f),
+                "ch": ((2,), f), "ch_hits": ((), i), "starts": ((), i), "jw": ((), b), "bias": ((2,), f),
+                "avg": ((2,), f), "avg_n": ((), f),
                 "avg_var": ((), f), "avg_e": ((2,), f), "avg_c": ((), f), "sigma": ((), f)}
 
     def _measure(self, inp: DefenseInput):
@@ -225,7 +226,8 @@ class RobustTracker(PositionDefense):
         v_lim = V_MAX_FACTOR * V_PREF
         v_ok = det & torch.isfinite(raw_v).all(-1) & (torch.linalg.vector_norm(
             torch.nan_to_num(raw_v, nan=0.0, posinf=1e30, neginf=-1e30).double(), dim=-1) <= v_lim)
-        z_v = torch.where(v_ok.unsqueeze(-1), torch.nan_to_num(raw_v).double(), torch.zeros_like(raw_v, dtype=torch.float64))
+        z_v = torch.where(v_ok.unsqueeze(-1), torch.nan_to_num(raw_v).double(),
+                          torch.zeros_like(raw_v, dtype=torch.float64))
         return inp.pos.double(), inp.valid & det, z_v, v_ok
 
     def _fresh(self, z_p, z_v, v_ok):
@@ -275,7 +277,8 @@ class RobustTracker(PositionDefense):
         # --- predict: v_t = v_{t-1} + w, p_t = p_{t-1} + dt v_t (G = [dt I; I])
         F = torch.eye(4, dtype=torch.float64, device=dev)
         F[0, 2] = F[1, 3] = dt
-        G = torch.cat([dt * torch.eye(2, dtype=torch.float64, device=dev), torch.eye(2, dtype=torch.float64, device=dev)])
+        eye = torch.eye(2, dtype=torch.float64, device=dev)
+        G = torch.cat([dt * eye, eye])
         Q = p.sigma_acc ** 2 * (G @ G.T)
         x = x @ F.T
         P = F @ P @ F.T + Q
@@ -322,7 +325,8 @@ class RobustTracker(PositionDefense):
         P = torch.where(au.unsqueeze(-1), 0.5 * (P_p + P_p.mT), P)
         # --- track management: confirmation, challenger, re-acquisition
         confirmed = state["confirmed"]
-        hits = torch.where(accept, state["hits"] + 1, torch.where(confirmed, state["hits"], torch.zeros_like(state["hits"])))
+        hits = torch.where(accept, state["hits"] + 1,
+                           torch.where(confirmed, state["hits"], torch.zeros_like(state["hits"])))
         miss = torch.where(accept, torch.zeros_like(state["miss"]), state["miss"] + 1)
         confirmed = confirmed | (hits >= self.confirm)
         reject = p_ok & ~accept

@@ -135,8 +135,8 @@ def fit_robust(train: OrcaData, val: OrcaData, cfg: RobustFitConfig = RobustFitC
         table[preset] = RobustParams(p["sigma_pos"], sigma_vel, sigma_acc, gate=gate, dv_max=dv_max,
                                      bias_gate=bias_gate)
         after = run_unattacked(RobustTracker(table[preset]), pos, vel, det, ok)
-        per_preset[preset] = {**{k: v for k, v in zip(("sigma_pos", "sigma_vel", "sigma_acc", "gate", "dv_max", "bias_gate"),
-                                                      table[preset].as_list())},
+        columns = ("sigma_pos", "sigma_vel", "sigma_acc", "gate", "dv_max", "bias_gate")
+        per_preset[preset] = {**dict(zip(columns, table[preset].as_list())),
                               "val_nis_mean": float(stats["nis"].mean()),
                               "val_nis_p999": float(np.quantile(stats["nis"], 0.999)),
                               "val_rejected_at_chi2": stats["rejected"], "val_rejected_at_gate": after["rejected"],
