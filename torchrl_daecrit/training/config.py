@@ -79,6 +79,9 @@ DEFAULTS: dict[str, Any] = {
         "eps_decay": 4000,  # episodes
         "capacity": 100000,
         "store_timeouts": False,  # Algorithm 1 drops timeout episodes
+        # sampling (env + lookahead) in a thread beside the updates, policy refreshed after each
+        # batch's updates (bounded lag, docs/training.md); false = strictly synchronous (reproducible)
+        "async": False,
     },
     "validation": {
         "every": 1000,  # episodes; 0 = never
