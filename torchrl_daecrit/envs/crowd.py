@@ -15,7 +15,8 @@ Layout: ``batch_size = [B]``. With ``num_robots = K > 1`` (the paper's Algorithm
 2) every per-robot key carries a robot dim after the batch dim (observations
 ``[B, K, N, ...]``, action ``[B, K]``, reward ``[B, K, 1]``); ``done`` stays
 ``[B, 1]`` and becomes True when every robot has finished (reached, collided or
-timed out). A finished robot is parked where it stopped (velocity 0) and stays
+timed out). A finished robot reports the velocity it moved with on its terminal
+step, then is parked where it stopped (velocity 0 from its next step on) and stays
 visible to the other robots; its later actions are ignored. A finished episode
 is frozen: further steps change nothing until the row is reset.
 
@@ -437,11 +438,15 @@ class CrowdNavEnv(EnvBase):
             w.robot_prev_pos, w.robot_prev_vel = w.robot_pos, w.robot_vel
             w.robot_pos, w.robot_vel = moved, vel
         else:
-            act3 = active[..., None]
-            w.robot_prev_pos = np.where(act3, w.robot_pos, w.robot_prev_pos)
-            w.robot_prev_vel = np.where(act3, w.robot_vel, w.robot_prev_vel)
+            # A robot parked at an earlier step stays where it is with v = 0 (``vel`` is 0
+            # there): its previous state becomes the one it parked with, so that
+            # p_t = p_{t-1} + dt v_t holds for parked robots too.
+            # A finished episode (no active robot in its row) stays frozen.
+            act3, row3 = active[..., None], active.any(-1)[:, None, None]
+            w.robot_prev_pos = np.where(row3, w.robot_pos, w.robot_prev_pos)
+            w.robot_prev_vel = np.where(row3, w.robot_vel, w.robot_prev_vel)
             w.robot_pos = np.where(act3, moved, w.robot_pos)
-            w.robot_vel = np.where(act3, vel, w.robot_vel)
+            w.robot_vel = np.where(row3, vel, w.robot_vel)
         if len(rows) == B:
             w.obs_prev_pos, w.obs_prev_vel = w.obs_pos, w.obs_vel
             w.obs_pos, w.obs_vel = new_pos, new_vel
@@ -455,9 +460,8 @@ class CrowdNavEnv(EnvBase):
         w.success |= new_success
         w.collision |= new_collision
         w.robot_done |= finished
-        # Parked robots keep zero velocity (robots parked earlier already have it).
-        if finished.any():
-            w.robot_vel = np.where(w.robot_done[..., None], 0.0, w.robot_vel)
+        # A robot that finishes on this step reports the velocity it moved with; it parks
+        # (v = 0, same position) from its next step on, in the branch above.
         return reward
 
     # ------------------------------------------------------------------ obs
