@@ -51,3 +51,74 @@ def test_single_robot_terminal_step_reports_the_applied_velocity_and_the_row_sta
     torch.testing.assert_close(td[K.ROBOT_STATE][0, 2:4], torch.tensor([0.0, 1.0]))
     again = env.step(td.clone().set(K.ACTION, torch.tensor([[1.0, 0.0]])))["next"]
     torch.testing.assert_close(again[K.ROBOT_STATE], td[K.ROBOT_STATE])
+
+
+# --------------------------------------------------------------- team training
+from pathlib import Path  # noqa: E402
+
+import pytest  # noqa: E402
+
+from torchrl_daecrit.errors import ConfigError  # noqa: E402
+from torchrl_daecrit.training.config import load_recipe  # noqa: E402
+from torchrl_daecrit.training.imitation import REPLAY_KEYS, robot_trajectories  # noqa: E402
+
+ROOT = Path(__file__).resolve().parents[1]
+TINY = ROOT / "recipes" / "tiny.yaml"
+TEAM = ["env.robots=3", "env.obstacles=[0,2]", "validation.obstacles=[0,2]"]
+
+
+def _first_finish(ep, k):
+    nxt = ep.get("next")
+    flags = (nxt[K.SUCCESS] | nxt[K.COLLISION] | nxt[K.TIMEOUT]).reshape(ep.shape[0], -1)[:, k]
+    return int(torch.nonzero(flags).flatten()[0]) + 1
+
+
+def test_robot_trajectories_split_an_episode_into_k_trajectories():
+    env = _two_robot_env()
+    td = env.reset()
+    steps = []
+    for _ in range(3):
+        td.set(K.ACTION, torch.tensor([[[0.0, 1.0], [0.0, 1.0]]]))
+        out = env.step(td)
+        obs = (K.ROBOT_STATE, K.OBS_POS, K.OBS_VEL, K.OBS_RADIUS, K.OBS_MASK)
+        nxt = (*obs, K.REWARD, K.SUCCESS, K.COLLISION, K.TIMEOUT)
+        steps.append(out.select(*obs, *(("next", k) for k in nxt)).clone())
+        td = out["next"].select(*obs).clone()
+    ep = torch.cat(steps, 0)  # [3] steps of one row; robot 0 finishes on step 0, robot 1 runs on
+    (tr0, o0), (tr1, o1) = robot_trajectories(ep, 2)
+    assert o0 == "success" and tr0.shape == (1,) and tr1.shape == (3,)  # a finished robot stops contributing
+    assert set(tr0.keys(True, True)) == set(REPLAY_KEYS)
+    torch.testing.assert_close(tr1[K.ROBOT_STATE], ep[K.ROBOT_STATE][:, 1])
+    torch.testing.assert_close(tr1[K.OBS_POS], ep[K.OBS_POS][:, 1])
+    torch.testing.assert_close(tr0["next", K.REWARD], ep["next", K.REWARD][:1, 0])
+    assert tr0["next", K.TERMINATED].tolist() == [[True]]  # its own outcome, not the episode's
+    assert not tr1["next", K.TERMINATED].any()  # robot 1 has not finished within these steps
+
+
+def test_team_recipe_key_is_validated():
+    assert load_recipe(TINY, TEAM)["env"]["robots"] == 3
+    assert load_recipe(TINY)["env"]["robots"] == 1
+    with pytest.raises(ConfigError, match="env.robots"):
+        load_recipe(TINY, ["env.robots=0"])
+    with pytest.raises(ConfigError, match="'env.robots'=12"):  # 11 other robots + 10 obstacles > 20
+        load_recipe(TINY, ["env.robots=12", "env.obstacles=[1,10]"])
+
+
+def test_tiny_team_recipe_runs_end_to_end_with_k_trajectories_per_episode(tmp_path, monkeypatch):
+    from torchrl_daecrit.training import rl_loop
+    from torchrl_daecrit.training.value_rl import ValueTrainer
+
+    cfg = load_recipe(TINY, TEAM + ["rl.store_timeouts=true"])
+    trainer = ValueTrainer(cfg, tmp_path / "run", quiet=True)
+    seen, extended = [], []
+    split = rl_loop.split_episodes
+    monkeypatch.setattr(rl_loop, "split_episodes", lambda b: seen.extend(e.clone() for e in split(b)) or split(b))
+    orig = trainer.learner.extend
+    monkeypatch.setattr(trainer.learner, "extend", lambda td: extended.append(td.shape[0]) or orig(td))
+    meta = trainer.run()
+    assert meta["il_counts"] and sum(meta["il_counts"].values()) == 3 * 8  # every robot's ORCA demonstration
+    assert meta["episodes"] >= 16 and meta["updates"] > 0
+    # every robot's transitions up to its own terminal step reach the buffer: K per step while all run
+    expected = sum(_first_finish(ep, k) for ep in seen for k in range(3))
+    assert sum(extended) == expected and expected > sum(ep.shape[0] for ep in seen)
+    assert 0.0 <= meta["final_eval"]["success"] <= 1.0

@@ -48,6 +48,9 @@ DEFAULTS: dict[str, Any] = {
         "batch": 32,  # parallel episodes collected by the Collector
         "scenario": "circle_crossing",
         "robot_visible": False,
+        # learned robots per episode, sharing the value net (Algorithm 2; docs/teams.md): each
+        # robot's transitions go into the replay memory, the others are agents of its joint state
+        "robots": 1,
     },
     # sensing of the training env (docs/sensing.md): a preset, a mapping, or a list of presets
     # for domain randomisation (row b of the batched env uses entry b mod len); validation runs ideal
@@ -98,6 +101,7 @@ _MAX_SEED = 2**31 - 1
 _RANGES = {
     "seed": (0, _MAX_SEED),
     "env.batch": (1, 1024),
+    "env.robots": (1, 16),
     "imitation.episodes": (0, None),
     "imitation.epochs": (0, None),
     "imitation.lr": (0.0, None),
@@ -242,9 +246,11 @@ def _check_combination(cfg: dict) -> None:
     from ..evaluation.config import check_scene_capacity
 
     scenario = cfg["env"]["scenario"]
+    robots = cfg["env"]["robots"]
     for key in ("env.obstacles", "validation.obstacles"):
         head, tail = key.split(".")
-        check_scene_capacity(scenario, cfg[head][tail][1], 1, what=f"config key {key!r}={cfg[head][tail]!r}")
+        what = f"config key {key!r}={cfg[head][tail]!r}" + (f" with 'env.robots'={robots}" if robots > 1 else "")
+        check_scene_capacity(scenario, cfg[head][tail][1], robots, what=what)
     rl = cfg["rl"]
     if rl["batch_size"] > rl["capacity"]:
         raise ConfigError(f"config key 'rl.batch_size'={rl['batch_size']} is larger than 'rl.capacity'={rl['capacity']}: "

@@ -50,8 +50,9 @@ def make_training_env(cfg: dict, batch: int, action_mode: str, seed: int):
     Built through the one env -> attack -> defense stack (``evaluation.stack.make_stack``).
     """
     e = cfg["env"]
+    robots = {"num_robots": e["robots"]} if e.get("robots", 1) > 1 else {}  # K robots per episode (docs/teams.md)
     base = CrowdNavEnv(batch_size=batch, obstacles=tuple(e["obstacles"]), scenario=e["scenario"],
-                       robot_visible=e["robot_visible"], action_mode=action_mode, seed=seed)
+                       robot_visible=e["robot_visible"], action_mode=action_mode, seed=seed, **robots)
     return make_stack(base, **stack_kwargs(cfg, seed))
 
 
@@ -60,11 +61,15 @@ def eval_config(cfg: dict, cases: int, seed: int, obstacles) -> EvalConfig:
     d = cfg["defense"]
     return EvalConfig(planner=cfg["net"], defense=d["name"], defense_checkpoint=d["checkpoint"],
                       dae_history=d["history"], obstacles=tuple(obstacles), sets=1, cases=cases, seed=seed,
-                      scenario=cfg["env"]["scenario"], robot_visible=cfg["env"]["robot_visible"])
+                      scenario=cfg["env"]["scenario"], robot_visible=cfg["env"]["robot_visible"],
+                      robots=cfg["env"].get("robots", 1))
 
 
 def validate(value_net, cfg: dict, cases: int, seed: int, obstacles) -> dict:
-    """Mean success / collision / timeout / nav_time of the greedy planner over ``cases`` seeded cases."""
+    """Mean success / collision / timeout / nav_time of the greedy planner over ``cases`` seeded cases.
+
+    With ``env.robots = K > 1`` the cases are K-robot teams (the rates are per robot).
+    """
     from ..evaluation.protocol import evaluate
     from ..planning.lookahead import LookaheadPolicy
 

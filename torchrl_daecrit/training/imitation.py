@@ -24,7 +24,7 @@ from ..envs.orca import OrcaPolicy
 from .loss import OBS_KEYS, VALUE_TARGET, ValueLoss
 
 __all__ = ["collect_demonstrations", "discounted_returns", "fit_imitation", "episode_transitions", "imitation_stage",
-           "IL_DOMAIN", "REPLAY_KEYS"]
+           "robot_trajectories", "IL_DOMAIN", "REPLAY_KEYS"]
 
 #: Offset of the imitation episode stream (disjoint from the RL stream and the test sets).
 IL_DOMAIN = 1_000_003
@@ -51,6 +51,40 @@ def episode_transitions(steps: list[TensorDictBase], row: int, length: int) -> T
     return td
 
 
+def num_robots(env) -> int:
+    """The learned robots per episode of a (possibly transformed) ``CrowdNavEnv``."""
+    base = getattr(env, "base_env", env)
+    return int(getattr(base, "K", 1))
+
+
+def robot_trajectories(ep: TensorDictBase, num_robots: int) -> list[tuple[TensorDictBase, str]]:
+    """The per-robot trajectories of one ``num_robots``-robot episode ``ep [T]`` (Algorithm 2).
+
+    ``ep`` holds the steps of one env row, its per-robot leaves ``[T, K, ...]`` (the
+    observation keys and ``("next", ...)`` with the reward and the robots' outcome
+    flags). Robot k's trajectory is its own view of steps ``0..T_k-1``, ``T_k - 1`` its
+    terminal step (a finished robot stops contributing transitions), with
+    ``("next", TERMINATED)`` its own success or collision (a timeout is a truncation);
+    the returned pairs are ``(transitions [T_k] with REPLAY_KEYS, outcome)``, robot 0 first.
+    """
+    nxt = ep.get("next")
+    succ, coll, tout = (nxt.get(k).reshape(ep.shape[0], num_robots) for k in (K.SUCCESS, K.COLLISION, K.TIMEOUT))
+    finished = succ | coll | tout
+    keys = (*OBS_KEYS, *(("next", k) for k in (*OBS_KEYS, K.REWARD)))
+    sel = ep.select(*keys)
+    out = []
+    for k in range(num_robots):
+        hit = torch.nonzero(finished[:, k]).flatten()
+        length = int(hit[0]) + 1 if hit.numel() else ep.shape[0]
+        tr = sel.apply(lambda x: x[:length, k], batch_size=[length])
+        term = (succ[:length, k] | coll[:length, k]).reshape(length, 1)
+        tr.set(("next", K.TERMINATED), term)
+        last = length - 1
+        outcome = "success" if succ[last, k] else "collision" if coll[last, k] else "timeout"
+        out.append((tr, outcome))
+    return out
+
+
 def collect_demonstrations(
     env,
     episodes: int,
@@ -63,9 +97,12 @@ def collect_demonstrations(
     ``env`` is a (possibly transformed, e.g. DAE in the loop) ``CrowdNavEnv`` with
     ``action_mode="velocity"``; its seeded training stream supplies the episodes,
     ``B = env.batch_size`` at a time (the surplus of the last batch is dropped).
+    With K learned robots every robot's demonstration is a trajectory
+    (:func:`robot_trajectories`; the counts are per robot).
     """
     policy = OrcaPolicy(safety_space=safety_space)
     B = int(env.batch_size[0])
+    robots = num_robots(env)
     kept: list[TensorDictBase] = []
     counts = {"success": 0, "collision": 0, "timeout": 0}
     done_eps = 0
@@ -85,6 +122,14 @@ def collect_demonstrations(
             finished = out[K.DONE].reshape(B)
             td = out
         for b in range(use):
+            if robots > 1:  # each robot's ORCA demonstration is a trajectory (Algorithm 2)
+                for tr, outcome in robot_trajectories(episode_transitions(steps, b, int(lengths[b])), robots):
+                    counts[outcome] += 1
+                    if outcome != "timeout":
+                        rewards = tr["next", K.REWARD].reshape(-1)
+                        tr.set(VALUE_TARGET, discounted_returns(rewards, discount).reshape(-1, 1))
+                        kept.append(tr)
+                continue
             last = steps[lengths[b] - 1]["next"][b]
             outcome = "success" if last[K.SUCCESS].item() else "collision" if last[K.COLLISION].item() else "timeout"
             counts[outcome] += 1

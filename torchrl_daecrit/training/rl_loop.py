@@ -7,7 +7,11 @@ episodes (and, with ``rl.store_timeouts``, timeout episodes as truncations) go
 into the learner's replay memory; per collected episode
 ``rl.batches_per_episode`` SGD steps on the TD(0) target of the target net,
 which ``HardUpdate`` refreshes every ``rl.target_update`` episodes; epsilon
-anneals per episode. Metrics go to the logger every batch (flushed before the
+anneals per episode. With ``env.robots = K > 1`` (Algorithm 2, docs/teams.md) the K
+robots of an episode act with the same net, and each robot's trajectory up to its own
+terminal step goes into the replay memory (K trajectories per episode; the schedules
+still count episodes, ``train/success`` etc. are per robot, ``train/team_success``
+per episode). Metrics go to the logger every batch (flushed before the
 checkpoint, so a killed run's log is complete), validation every
 ``validation.every`` episodes, a checkpoint every ``checkpoint.every``
 episodes and at the end.
@@ -37,7 +41,7 @@ from .. import keys as K
 from ..planning.exploration import with_exploration
 from ..planning.lookahead import LookaheadPolicy
 from .envs import make_training_env
-from .imitation import REPLAY_KEYS
+from .imitation import REPLAY_KEYS, robot_trajectories
 from .learner import Learner
 from .progress import Progress
 
@@ -140,6 +144,7 @@ def rl_stage(cfg: dict, learner: Learner, state: dict, logger, save: Callable[[]
     if state["episodes"] >= total:
         return
     B = cfg["env"]["batch"]
+    robots = cfg["env"].get("robots", 1)
     env = make_training_env(cfg, B, "discrete", RL_DOMAIN + cfg["seed"])
     base = env.base_env if isinstance(env, TransformedEnv) else env
     base._episode_counter = state["env_episode_counter"]
@@ -162,7 +167,16 @@ def rl_stage(cfg: dict, learner: Learner, state: dict, logger, save: Callable[[]
             episodes = split_episodes(batch)
             outcome = {"success": 0, "collision": 0, "timeout": 0}
             keep = []
+            team_success = 0
             for ep in episodes:
+                if robots > 1:  # K trajectories per episode (Algorithm 2), rates per robot
+                    trajs = robot_trajectories(ep, robots)
+                    team_success += all(o == "success" for _, o in trajs)
+                    for tr, o in trajs:
+                        outcome[o] += 1
+                        if o != "timeout" or rl["store_timeouts"]:
+                            keep.append(tr.select(*REPLAY_KEYS))
+                    continue
                 last = ep[-1]["next"]
                 o = "success" if last[K.SUCCESS].item() else "collision" if last[K.COLLISION].item() else "timeout"
                 outcome[o] += 1
@@ -171,6 +185,7 @@ def rl_stage(cfg: dict, learner: Learner, state: dict, logger, save: Callable[[]
             if keep:
                 learner.extend(torch.cat(keep, 0))
             n_eps = len(episodes)
+            n_trajs = n_eps * robots
             t0 = time.perf_counter()
             losses = []
             if len(learner.rb) >= rl["batch_size"]:
@@ -186,9 +201,9 @@ def rl_stage(cfg: dict, learner: Learner, state: dict, logger, save: Callable[[]
             elapsed = time.perf_counter() - t_iter
             state["wall_s"] += elapsed
             metrics = {
-                "train/success": outcome["success"] / n_eps,
-                "train/collision": outcome["collision"] / n_eps,
-                "train/timeout": outcome["timeout"] / n_eps,
+                "train/success": outcome["success"] / n_trajs,
+                "train/collision": outcome["collision"] / n_trajs,
+                "train/timeout": outcome["timeout"] / n_trajs,
                 "train/epsilon": learner.explorer.epsilon,
                 "train/episodes_per_s": n_eps / max(elapsed, 1e-9),
                 "train/sample_s_per_episode": t_sample / n_eps,
@@ -197,6 +212,8 @@ def rl_stage(cfg: dict, learner: Learner, state: dict, logger, save: Callable[[]
                 "train/replay_size": len(learner.rb),
                 "train/policy_lag_updates": lag,
             }
+            if robots > 1:
+                metrics["train/team_success"] = team_success / n_eps
             if losses:
                 metrics["train/loss"] = sum(losses) / len(losses)
             logger.log_metrics(metrics, step=ep_now)
