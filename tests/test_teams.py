@@ -122,3 +122,62 @@ def test_tiny_team_recipe_runs_end_to_end_with_k_trajectories_per_episode(tmp_pa
     expected = sum(_first_finish(ep, k) for ep in seen for k in range(3))
     assert sum(extended) == expected and expected > sum(ep.shape[0] for ep in seen)
     assert 0.0 <= meta["final_eval"]["success"] <= 1.0
+
+
+# --------------------------------------------------------------- team evaluation
+from torchrl_daecrit.evaluation import reproduce as R  # noqa: E402
+from torchrl_daecrit.evaluation.tables import build_teams  # noqa: E402
+
+
+def test_teams_experiment_rows_cover_k_attack_and_defenses():
+    rows = R.experiment_rows("teams", R.ReproduceOptions(out=Path("/nonexistent")))
+    assert len(rows) == len(R.TEAM_ROBOTS) * 2 * len(R.TEAM_DEFENSES) == 30
+    assert sorted({r["config"]["robots"] for r in rows}) == [1, 2, 3, 4, 6]
+    assert all(r["config"]["obstacles"] == (0, 5) and (r["config"]["sets"], r["config"]["cases"]) == (1, 200) for r in rows)
+    attacked = [r for r in rows if r["labels"]["attack"] == "Y"]
+    assert len(attacked) == 15 and all(r["config"][k] == v for r in attacked for k, v in R.TABLE1_ATTACK.items())
+    assert not any("attack" in r["config"] for r in rows if r["labels"]["attack"] == "N")
+    by = {r["labels"]["defense"]: r["config"] for r in rows if r["labels"]["robots"] == 4 and r["labels"]["attack"] == "Y"}
+    assert "defense" not in by["none"] and by["none"]["checkpoint"].endswith("crit_lstm.pt")
+    assert by["dae"]["defense"] == "dae" and by["dae"]["dae_history"] == "oracle" and by["dae"]["checkpoint"].endswith("dae_crit_lstm.pt")
+    assert by["deployable"]["defense"] == "deployable" and by["deployable"]["defense_checkpoint"].endswith("deployable.pt")
+    assert R.QUICK_SIZES["teams"] == (1, 3) and "teams" in R.EXPERIMENTS and "teams" not in R.ALL_ORDER
+
+
+def _summary(team, success, per_robot):
+    return {"team_success": {"mean": team, "sd": None}, "success": {"mean": success, "sd": None},
+            "collision": {"mean": 1 - success, "sd": None}, "timeout": {"mean": 0.0, "sd": None},
+            "per_robot": {"success": {"mean": per_robot}}}
+
+
+def test_teams_table_lists_team_and_per_robot_success():
+    spec = {"labels": {"robots": 2, "attack": "Y", "defense": "dae", "method": "DAE-Crit-LSTM", "dae_history": "oracle"}}
+    t = build_teams([(spec, _summary(0.5, 0.75, [1.0, 0.5]))])
+    assert t.rows[0][:6] == [2, "Y", "dae", "DAE-Crit-LSTM", "oracle", 0.5] and t.rows[0][-1] == "1.000 / 0.500"
+    assert "| 2 | Y | dae |" in t.to_markdown()
+
+
+def test_plot_teams_writes_a_png_and_rejects_bad_series(tmp_path):
+    from torchrl_daecrit.viz.figures import plot_teams
+
+    png = plot_teams({"clean, Crit-LSTM": {"robots": [1, 2], "team_success": [1.0, 0.5], "success": [1.0, 0.75]}},
+                     tmp_path / "t.png", title="x")
+    assert png.read_bytes()[:4] == b"\x89PNG"
+    with pytest.raises(ValueError, match="series"):
+        plot_teams({}, tmp_path / "u.png")
+    with pytest.raises(ValueError, match="'a'"):
+        plot_teams({"a": {"robots": [1, 2], "team_success": [1.0], "success": [1.0, 1.0]}}, tmp_path / "u.png")
+
+
+def test_reproduce_teams_runs_end_to_end(tmp_path, monkeypatch):
+    monkeypatch.setattr(R, "TEAM_ROBOTS", (1, 2))
+    opts = R.ReproduceOptions(out=tmp_path / "out", quick=True, cases=2)
+    done = R.reproduce("teams", opts)["teams"]
+    assert Path(done["png"]).read_bytes()[:4] == b"\x89PNG" and Path(done["markdown"]).is_file()
+    rows = done["table"].rows
+    assert [r[0] for r in rows] == [1] * 6 + [2] * 6
+    for r in rows:
+        assert 0.0 <= r[5] <= r[7] <= 1.0  # team success <= per-robot success
+        assert len(r[-1].split(" / ")) == r[0]
+    k1 = {(r[1], r[2]): r for r in rows if r[0] == 1}
+    assert all(r[5] == r[7] for r in k1.values())  # one robot: the team is the robot

@@ -20,6 +20,9 @@ Protocols (paper sizes; ``quick`` uses :data:`QUICK_SIZES`):
   steps 10..20; Kalman, SSR, PID-Piper, Delorean on Crit-LSTM, the DAE on
   DAE-Crit-LSTM.
 * Table IV: CADRL, SARL, LSTM-RL with and without the DAE, Table I protocol.
+* Teams (not in the paper; Algorithm 2, docs/teams.md): K in {1, 2, 3, 4, 6} learned robots
+  among 0..5 ORCA obstacles, clean and under Table I's attack on every view, no defense / DAE /
+  deployable defense; team and per-robot success, and a plot against K.
 * Fig. 6: Table I's attacked rows, per test set. Fig. 7: the fixed four-obstacle
   scene (:func:`~torchrl_daecrit.viz.figures.fig7_scenario`), both methods,
   with and without Biased(2).
@@ -56,13 +59,15 @@ __all__ = [
     "reproduce",
 ]
 
-EXPERIMENTS = ("table1", "table2", "table3", "table4", "fig6", "fig7")
-#: Order of ``all`` (Fig. 6 right after Table I: it reuses its cells).
+EXPERIMENTS = ("table1", "table2", "table3", "table4", "fig6", "fig7", "teams")
+#: Order of ``all``, the paper's experiments (Fig. 6 right after Table I: it reuses its cells); ``teams`` runs alone.
 ALL_ORDER = ("table1", "fig6", "fig7", "table2", "table3", "table4")
 #: (sets, cases per set) of the paper.
-FULL_SIZES = {"table1": (10, 200), "table2": (15, 200), "table3": (10, 200), "table4": (10, 200), "fig6": (10, 200)}
+FULL_SIZES = {"table1": (10, 200), "table2": (15, 200), "table3": (10, 200), "table4": (10, 200), "fig6": (10, 200),
+              "teams": (1, 200)}
 #: (sets, cases per set) of ``--quick`` (minutes on 2 CPU cores; the output states them).
-QUICK_SIZES = {"table1": (3, 20), "table2": (2, 15), "table3": (2, 20), "table4": (2, 15), "fig6": (3, 20)}
+QUICK_SIZES = {"table1": (3, 20), "table2": (2, 15), "table3": (2, 20), "table4": (2, 15), "fig6": (3, 20),
+               "teams": (1, 3)}
 
 TABLE1_ATTACK = {"attack": "biased", "attack_scale": 2.0, "attack_targets": "all", "attack_start": 1}
 TABLE3_ATTACK = {"attack": "biased", "attack_scale": 1.0, "attack_targets": 1, "attack_start": 10, "attack_end": 20}
@@ -71,6 +76,11 @@ TABLE2_ATTACKS = (("biased", 1.0), ("percentage", 1.25), ("zero", None), ("delay
                   ("physical_removal", None))
 TABLE3_DEFENSES = ("kalman", "ssr", "pid_piper", "delorean", "dae")
 TABLE4_PLANNERS = (("cadrl", "CADRL"), ("sarl", "SARL"), ("lstm_rl", "LSTM-RL"))
+#: The teams experiment (Algorithm 2, docs/teams.md): K learned robots among 0..5 ORCA obstacles,
+#: clean and under Table I's attack (on every view), each defense with its planner.
+TEAM_ROBOTS = (1, 2, 3, 4, 6)
+TEAM_OBSTACLES = (0, 5)
+TEAM_DEFENSES = (("none", "Crit-LSTM"), ("dae", "DAE-Crit-LSTM"), ("deployable", "Crit-LSTM + deployable"))
 
 
 class MissingCheckpoints(FileNotFoundError):
@@ -201,6 +211,16 @@ def experiment_rows(name: str, opts: ReproduceOptions) -> list[dict]:
         for defense in TABLE3_DEFENSES:
             cfg = {**_defense_row(opts, defense), "obstacles": (1, 10), **TABLE3_ATTACK}
             add({"defense": defense, "method": "DAE-Crit-LSTM" if defense == "dae" else "Crit-LSTM"}, cfg)
+    elif name == "teams":
+        for robots in TEAM_ROBOTS:
+            for attack in ("N", "Y"):
+                for defense, method in TEAM_DEFENSES:
+                    cfg = {**_defense_row(opts, defense), "obstacles": TEAM_OBSTACLES, "robots": robots}
+                    if defense == "none":
+                        cfg.pop("defense", None)
+                    if attack == "Y":
+                        cfg.update(TABLE1_ATTACK)
+                    add({"robots": robots, "attack": attack, "defense": defense, "method": method}, cfg)
     else:  # table4
         for planner, label in TABLE4_PLANNERS:
             for attack in ("N", "Y"):
@@ -270,7 +290,8 @@ def file_notes(rows: list[dict]) -> list[str]:
     notes = []
     for p in required_files(rows):
         sha = (file_sha256(p) or "")[:12]
-        what = _trained_with(str(p)) if p.name not in ("dae.pt", "ssr.pt", "pid_piper.pt") else "defense weights"
+        what = (_trained_with(str(p)) if p.name not in ("dae.pt", "ssr.pt", "pid_piper.pt", "deployable.pt", "robust.pt")
+                else "defense weights")
         notes.append(f"`{p}` (sha256 {sha}): {what}")
     return notes
 
@@ -279,7 +300,8 @@ def _size_note(name: str, opts: ReproduceOptions) -> str:
     sets, cases = opts.sizes(name)
     psets, pcases = FULL_SIZES[name]
     kind = "quick run" if (sets, cases) != (psets, pcases) else "full protocol"
-    return f"{kind}: {sets} test sets x {cases} cases per row (paper: {psets} x {pcases}); test seed {opts.seed}"
+    full = "full protocol" if name == "teams" else "paper"  # the paper has no teams experiment
+    return f"{kind}: {sets} test sets x {cases} cases per row ({full}: {psets} x {pcases}); test seed {opts.seed}"
 
 
 def _run_rows(name: str, rows: list[dict], opts: ReproduceOptions) -> tuple[list[dict], list[int], dict]:
@@ -325,6 +347,12 @@ _TABLE_NOTES = {
                "Correction error: mean |p_hat - p_true| over the attacked entries; the last column over all entries.",
                "Delorean is given the attack window as an oracle (as the paper)."],
     "table4": ["Attack Y: Biased(2) on every obstacle from step 1 (Table I protocol)."],
+    "teams": ["K learned robots per case, each with its own view, attack and defense (Algorithm 2); "
+              "0..5 ORCA obstacles that ignore the robots.",
+              "Attack Y: Biased(2) on every entry of every robot's view (other robots and obstacles) from step 1 "
+              "(Table I's attack).",
+              "Team success: cases in which every robot reaches its goal; Success, Collision, Timeout: over all "
+              "robot episodes; Per-robot success: robot 0 .. K-1 (means over sets)."],
 }
 
 
@@ -371,6 +399,26 @@ def run_fig6(opts: ReproduceOptions) -> dict:
                     title=f"Fig. 6: Biased(2) attack, {sets} sets x {cases} cases, DAE history {opts.dae_history}")
     atomic_write_json(opts.out / "fig6.json", {**_meta("fig6", opts, stats), "per_set": per_set, "paper_means": paper})
     return {"png": str(png), "json": str(opts.out / "fig6.json")}
+
+
+def run_teams(opts: ReproduceOptions) -> dict:
+    """The teams table (``OUT/teams.{md,csv,json}``) and its plot against K (``OUT/teams.png``)."""
+    from ..viz.figures import plot_teams
+
+    res = run_table("teams", opts)
+    series: dict = {}
+    for row in res["table"].rows:
+        robots, attack, defense, method = row[:4]
+        label = f"{'attack' if attack == 'Y' else 'clean'}, {method}"
+        s = series.setdefault(label, {"robots": [], "team_success": [], "success": []})
+        s["robots"].append(robots)
+        s["team_success"].append(row[5])
+        s["success"].append(row[7])
+    sets, cases = opts.sizes("teams")
+    res["png"] = str(plot_teams(series, opts.out / "teams.png",
+                                title=f"Teams: {sets} set(s) x {cases} cases per K, {TEAM_OBSTACLES[0]}..{TEAM_OBSTACLES[1]} "
+                                      "ORCA obstacles; attack = Biased(2) on every view"))
+    return res
 
 
 def run_fig7(opts: ReproduceOptions) -> dict:
@@ -446,6 +494,8 @@ def reproduce(names: list[str] | tuple[str, ...] | str, opts: ReproduceOptions) 
             done[n] = run_fig6(opts)
         elif n == "fig7":
             done[n] = run_fig7(opts)
+        elif n == "teams":
+            done[n] = run_teams(opts)
         else:
             done[n] = run_table(n, opts)
     if missing:

@@ -36,6 +36,7 @@ __all__ = [
     "build_table2",
     "build_table3",
     "build_table4",
+    "build_teams",
     "BUILDERS",
 ]
 
@@ -254,4 +255,25 @@ def build_table4(rows: list[tuple[dict, dict]], title: str | None = None, notes:
                  list(notes or []))
 
 
-BUILDERS = {"table1": build_table1, "table2": build_table2, "table3": build_table3, "table4": build_table4}
+def build_teams(rows: list[tuple[dict, dict]], title: str | None = None, notes: list[str] | None = None) -> Table:
+    """Teams (Algorithm 2, docs/teams.md): Robots, Attack (N/Y), Defense, Method, team success, per-robot rates.
+
+    ``Success`` etc. are over all robot episodes; ``Per-robot success`` lists robot 0..K-1's own
+    rates (means over sets). No paper numbers: the paper reports no team table.
+    """
+    cols = [Column("Robots", "d"), Column("Attack"), Column("Defense"), Column("Method"), Column("DAE history"),
+            Column("Team success"), Column("Team success SD"), Column("Success"), Column("Success SD"),
+            Column("Collision"), Column("Timeout"), Column("Per-robot success")]
+    out = []
+    for spec, s in rows:
+        lab = spec["labels"]
+        per_robot = s.get("per_robot", {}).get("success", {}).get("mean") or [_m(s, "success")]
+        out.append([lab["robots"], lab["attack"], lab["defense"], lab["method"], _history(spec),
+                    _m(s, "team_success"), _m(s, "team_success", "sd"), _m(s, "success"), _m(s, "success", "sd"),
+                    _m(s, "collision"), _m(s, "timeout"), " / ".join(f"{v:.3f}" for v in per_robot)])
+    return Table("teams", title or "Teams: K learned robots, team and per-robot success (Algorithm 2)", cols, out,
+                 list(notes or []))
+
+
+BUILDERS = {"table1": build_table1, "table2": build_table2, "table3": build_table3, "table4": build_table4,
+            "teams": build_teams}

@@ -1,5 +1,8 @@
 """The paper's Fig. 6 (per-set success and collision bars) and Fig. 7 (four trajectories) [Sec. VII-B].
 
+:func:`plot_teams` draws the teams experiment (docs/teams.md) in Fig. 6's style: team and
+per-robot success against the number of robots K, one line per attack/defense series.
+
 Fig. 7's fixed scene: the robot goes from (0, -4) to (0, 4); four ORCA obstacles
 start opposite their goals (4, -4), (-4, -4), (-4, 4), (4, 4), so all five agents
 meet near the origin. :func:`fig7_scenario` builds it as a
@@ -19,7 +22,7 @@ import numpy as np  # noqa: E402
 from ..envs.scenarios import Scenario  # noqa: E402
 from .trajectory import Trajectory, draw_trajectory  # noqa: E402
 
-__all__ = ["FIG7_OBSTACLE_GOALS", "fig7_scenario", "plot_fig6", "plot_fig7"]
+__all__ = ["FIG7_OBSTACLE_GOALS", "fig7_scenario", "plot_fig6", "plot_fig7", "plot_teams"]
 
 #: Obstacle goals of Fig. 7 (the caption's order); each starts at the opposite point.
 FIG7_OBSTACLE_GOALS = ((4.0, -4.0), (-4.0, -4.0), (-4.0, 4.0), (4.0, 4.0))
@@ -101,5 +104,42 @@ def plot_fig7(panels: Sequence[tuple[str, Trajectory]], path: str | Path, title:
         fig.suptitle(title, fontsize=10)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def plot_teams(series: Mapping[str, Mapping[str, Sequence[float]]], path: str | Path, title: str = "") -> Path:
+    """Team success (left) and per-robot success (right) against the number of robots K.
+
+    Args:
+        series: ``label -> {"robots": [K...], "team_success": [...], "success": [...]}`` (same length).
+        path: PNG to write.
+        title: figure title.
+    """
+    if not series:
+        raise ValueError("series is empty: need at least one series")
+    for label, v in series.items():
+        n = len(v["robots"])
+        if n == 0 or len(v["team_success"]) != n or len(v["success"]) != n:
+            raise ValueError(f"series {label!r}: robots, team_success and success need the same non-zero length")
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig, axes = plt.subplots(1, 2, figsize=(10, 4.4), sharey=True)
+    for ax, metric, name in ((axes[0], "team_success", "Team success"), (axes[1], "success", "Success per robot")):
+        for label, v in series.items():
+            style = "--" if label.startswith("attack") else "-"
+            ax.plot(v["robots"], v[metric], style, marker="o", label=label)
+        ks = sorted({k for v in series.values() for k in v["robots"]})
+        ax.set_xticks(ks)
+        ax.set_xlabel("robots K")
+        ax.set_title(name)
+        ax.set_ylim(0.0, 1.02)
+        ax.grid(alpha=0.3)
+    axes[0].set_ylabel("rate")
+    axes[1].legend(fontsize=7, loc="lower left")
+    if title:
+        fig.suptitle(title, fontsize=10)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
     plt.close(fig)
     return path
