@@ -45,6 +45,11 @@ CASE_MODES = ("ours", "crowdnav")
 EXPERIMENTS = ("table1", "table2", "table3", "table4", "fig6", "fig7", "teams", "all")
 #: evaluation.executors.EXECUTORS
 EXECUTORS = ("local", "processes", "ray")
+#: planning.lookahead.LOOKAHEAD_MODES (docs/planner.md "Lookahead modes")
+LOOKAHEADS = ("received", "true_reward", "simulator", "simulator_clean")
+_LOOKAHEAD_HELP = ("the planner's one-step lookahead (docs/planner.md): received = the deployable planner; "
+                   "true_reward, simulator, simulator_clean are PRIVILEGED: reads ground truth (CrowdNav's "
+                   "query_env protocols, to reproduce the paper's undefended rows)")
 #: sensing.PRESETS (docs/sensing.md)
 SENSING = ("ideal", "lidar", "radar", "broadcast")
 _SENSING_HELP = ("sensing preset applied before the attack (docs/sensing.md): ideal = exact observations, "
@@ -120,6 +125,7 @@ def _add_eval_flags(p: argparse.ArgumentParser) -> None:
     p.add_argument("--defense-option", action="append", default=None, metavar="KEY=VALUE",
                    help="further defense constructor option, value parsed as YAML (repeatable; e.g. Q=0.05)")
     p.add_argument("--sensing", default="ideal", choices=SENSING, help=_SENSING_HELP)
+    p.add_argument("--lookahead", default="received", choices=LOOKAHEADS, help=_LOOKAHEAD_HELP)
     p.add_argument("--obstacles", default="1-10", help="LO-HI obstacle count per case (or N)")
     p.add_argument("--scenario", default="circle_crossing", choices=SCENARIOS, help="the scene layout")
     p.add_argument("--robots", type=_int_flag(MAX_ROBOTS), default=1, help="learned robots per scene (Algorithm 2)")
@@ -170,6 +176,7 @@ def _eval_config(args):
         case_mode=args.case_mode,
         per_case=getattr(args, "per_case", False),
         sensing=args.sensing,
+        lookahead=getattr(args, "lookahead", "received"),
     )
 
 
@@ -399,11 +406,13 @@ def cmd_reproduce(args) -> int:
         flags.append(f"--dae-history {args.dae_history}")
     if args.sensing != "ideal":
         flags.append(f"--sensing {args.sensing}")
+    if args.lookahead != "received":
+        flags.append(f"--lookahead {args.lookahead}")
     command = " ".join(["daecrit reproduce", args.experiment, *(["--quick"] if args.quick else []), *flags,
                         f"--out {args.out}"])
     opts = ReproduceOptions(
         out=Path(args.out), quick=args.quick, checkpoint_dir=args.checkpoint_dir, defense_dir=args.defense_dir,
-        dae_history=args.dae_history, sensing=args.sensing, seed=args.seed, sets=args.sets, cases=args.cases,
+        dae_history=args.dae_history, sensing=args.sensing, lookahead=args.lookahead, seed=args.seed, sets=args.sets, cases=args.cases,
         executor=args.executor,
         workers=args.workers, ray_address=args.ray_address, max_retries=args.max_retries,
         progress=not args.quiet, command=command,
@@ -531,6 +540,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--dae-history", default="oracle", choices=DAE_HISTORIES,
                    help="DAE history mode: oracle (the paper), recursive, received")
     p.add_argument("--sensing", default="ideal", choices=SENSING, help=_SENSING_HELP + " (every row)")
+    p.add_argument("--lookahead", default="received", choices=LOOKAHEADS,
+                   help=_LOOKAHEAD_HELP + " (every learned-planner row; the tables say which)")
     p.add_argument("--seed", type=_int_flag(MAX_SEED), default=0, help="test-set seed")
     p.add_argument("--sets", type=_int_flag(MAX_SETS), default=None,
                    help="override the number of test sets of every table (default: the paper's, fewer with --quick)")

@@ -33,6 +33,10 @@ the action does not change):
 
 ``TRUE_POS`` / ``TRUE_VEL``            true positions / velocities, ``[*b, N, 2]``
 ``TRUE_PREV_POS`` / ``TRUE_PREV_VEL``  true state at t-1 (equal to t at reset)
+``TRUE_NEXT_POS`` / ``TRUE_NEXT_VEL``  the obstacles' true state at t+1, the simulator's own
+                                       next ORCA step (``CrowdNavEnv(expose_next_state=True)``
+                                       only; read by the PRIVILEGED lookahead modes,
+                                       docs/planner.md "Lookahead modes")
 
 Attack and defense bookkeeping (written by transforms, read by evaluation):
 
@@ -69,6 +73,8 @@ TRUE_POS = "true_obstacle_pos"
 TRUE_VEL = "true_obstacle_vel"
 TRUE_PREV_POS = "true_obstacle_prev_pos"
 TRUE_PREV_VEL = "true_obstacle_prev_vel"
+TRUE_NEXT_POS = "true_obstacle_next_pos"
+TRUE_NEXT_VEL = "true_obstacle_next_vel"
 
 ATTACK_MASK = "attack_mask"
 RECEIVED_POS = "received_obstacle_pos"
@@ -93,6 +99,9 @@ DECISION_TIME = "decision_time"
 
 #: Keys that hold the ground truth; planners must not read them.
 TRUTH_KEYS = (TRUE_POS, TRUE_VEL, TRUE_PREV_POS, TRUE_PREV_VEL)
+#: The true next state, written only by ``CrowdNavEnv(expose_next_state=True)``; planners must not
+#: read it either, except in the PRIVILEGED lookahead modes (``planning.lookahead.PRIVILEGED_MODES``).
+NEXT_TRUTH_KEYS = (TRUE_NEXT_POS, TRUE_NEXT_VEL)
 
 #: Indices into ``ROBOT_STATE``.
 RS_PX, RS_PY, RS_VX, RS_VY, RS_RADIUS, RS_GX, RS_GY, RS_VPREF, RS_THETA = range(9)

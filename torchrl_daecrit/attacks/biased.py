@@ -2,7 +2,9 @@
 from __future__ import annotations
 
 import torch
+from torchrl.data import Unbounded
 
+from ..errors import ConfigError
 from .base import PositionAttack, non_negative
 from .context import AttackContext
 
@@ -17,6 +19,8 @@ class Biased(PositionAttack):
 
     Args:
         scale: standard deviation of the offset per axis (finite, >= 0).
+        per_episode: draw ``delta`` once per entry and episode (state ``"<prefix>_offset"``)
+            instead of every step (False, the default and the paper's reading).
         **schedule: :class:`~torchrl_daecrit.attacks.base.PositionAttack` options.
 
     >>> import torch
@@ -27,12 +31,29 @@ class Biased(PositionAttack):
 
     name = "biased"
 
-    def __init__(self, scale: float = 1.0, **schedule) -> None:
+    def __init__(self, scale: float = 1.0, per_episode: bool = False, **schedule) -> None:
         self.scale = non_negative("Biased scale", scale)
+        if not isinstance(per_episode, bool):
+            raise ConfigError(f"Biased per_episode must be true or false, got {per_episode!r}")
+        self.per_episode = per_episode
         super().__init__(**schedule)
 
     def _repr_args(self) -> str:
-        return f"scale={self.scale!r}"
+        return f"scale={self.scale!r}" + (", per_episode=True" if self.per_episode else "")
+
+    @property
+    def offset_key(self) -> str:
+        return f"{self.state_prefix}_offset"
+
+    def state_specs(self, pos_spec) -> dict:
+        if not self.per_episode:
+            return {}
+        return {self.offset_key: Unbounded(shape=pos_spec.shape, dtype=pos_spec.dtype, device=pos_spec.device)}
+
+    def init_state(self, pos, true_pos, ctx) -> dict:
+        return {self.offset_key: ctx.randn(pos)} if self.per_episode else {}
 
     def corrupt(self, pos: torch.Tensor, true_pos: torch.Tensor, ctx: AttackContext) -> torch.Tensor:
+        if self.per_episode:
+            return pos + self.scale * ctx.state[self.offset_key]
         return pos + self.scale * ctx.randn(pos)

@@ -139,6 +139,9 @@ class EvalConfig:
     keys that have their own field (``scale``, ``start``, ``checkpoint``, ``history``, ...)
     are rejected. ``sensing`` is a sensing preset name or mapping (docs/sensing.md;
     default ``"ideal"``: exact observations). The env is built by :func:`~.stack.eval_stack_kwargs`.
+    ``lookahead`` is the planner's lookahead mode (``planning.lookahead.LOOKAHEAD_MODES``):
+    ``"received"`` (default, deployable) or a PRIVILEGED mode that reads ground truth
+    (docs/planner.md "Lookahead modes"); ``to_dict`` omits it when it is the default.
     """
 
     planner: str = "orca"
@@ -166,6 +169,7 @@ class EvalConfig:
     defense_options: dict = field(default_factory=dict)
     extra: dict = field(default_factory=dict)
     sensing: Any = "ideal"
+    lookahead: str = "received"
 
     def __post_init__(self):
         self.validate()
@@ -224,6 +228,7 @@ class EvalConfig:
             raise ConfigError(f"defense_checkpoint={str(self.defense_checkpoint)!r} is not used by defense "
                              f"{self.defense!r}; only defenses with weights load one")
         check_scene_capacity(self.scenario, self.obstacles[1], self.robots)
+        self._check_lookahead()
         if isinstance(self.attack_targets, str) and self.attack_targets not in ("all", "nearest"):
             try:
                 self.attack_targets = int(self.attack_targets)
@@ -233,6 +238,18 @@ class EvalConfig:
                 ) from None
         if isinstance(self.attack_targets, int) and self.attack_targets < 1:
             raise ConfigError(f"attack_targets={self.attack_targets!r} must be 'all', 'nearest' or a positive integer")
+
+    def _check_lookahead(self) -> None:
+        from ..planning.lookahead import NEXT_STATE_MODES, check_lookahead
+
+        check_lookahead(self.lookahead)
+        if self.lookahead != "received" and self.planner == "orca":
+            raise ConfigError(f"lookahead={self.lookahead!r} is not used by planner 'orca'; "
+                              f"only the learned planners ({', '.join(PLANNERS[1:])}) look ahead")
+        if self.lookahead in NEXT_STATE_MODES and (self.robot_visible or self.robots > 1):
+            raise ConfigError(f"lookahead={self.lookahead!r} needs robot_visible=False and robots=1 (got robot_visible="
+                              f"{self.robot_visible}, robots={self.robots}): the simulator's next step would depend "
+                              "on the robots' actions")
 
     def to_dict(self) -> dict:
         """JSON-ready fields; ``attack_options`` / ``defense_options`` only when set and ``sensing``
@@ -245,4 +262,6 @@ class EvalConfig:
                 del d[k]
         if d["sensing"] == "ideal":
             del d["sensing"]
+        if d["lookahead"] == "received":  # the default: cell keys and results stay as they were
+            del d["lookahead"]
         return d

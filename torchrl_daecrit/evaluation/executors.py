@@ -125,7 +125,7 @@ def run_cell(cell: dict, policy_cache: dict | None = None) -> dict:
 
     cfg = cell_config(cell)
     _check_weights(cell)
-    ident = (cfg.planner, cell.get("checkpoint"), cell.get("checkpoint_sha256"))
+    ident = (cfg.planner, cell.get("checkpoint"), cell.get("checkpoint_sha256"), cfg.lookahead)
     if policy_cache is not None and ident in policy_cache:
         policy, mode = policy_cache[ident]
     else:

@@ -33,6 +33,7 @@ from .. import keys as K
 from ..envs.crowd import CrowdNavEnv
 from ..envs.scenarios import Scenario, crowdnav_case, test_case
 from ..errors import ConfigError
+from ..planning.lookahead import NEXT_STATE_MODES
 from .config import EvalConfig
 from .metrics import ErrorMeter, ratio
 from .planners import make_planner, weights_record
@@ -132,6 +133,7 @@ def make_eval_env(cfg: EvalConfig, batch: int, action_mode: str, set_index: int 
         num_robots=cfg.robots,
         robot_visible=cfg.robot_visible,
         action_mode=action_mode,
+        **({"expose_next_state": True} if cfg.lookahead in NEXT_STATE_MODES else {}),
     )
     return make_stack(base, **eval_stack_kwargs(cfg, set_index))
 

@@ -101,6 +101,9 @@ class ReproduceOptions:
             ``pid_piper.pt``); default the shipped ``checkpoints/``.
         dae_history: the DAE's history mode (``oracle`` as the paper, ``recursive``, ``received``).
         sensing: sensing preset of every row (docs/sensing.md; ``ideal``, the paper's exact observations).
+        lookahead: the learned planners' lookahead mode (``received``, the deployable planner, or a
+            PRIVILEGED mode that reads ground truth: docs/planner.md "Lookahead modes"); the rows'
+            configs, the tables' notes and the JSON record a non-default one.
         seed: test-set seed (test cases are disjoint from training episodes for every seed).
         sets, cases: override the sizes of every table.
         executor: :data:`~.executors.EXECUTORS` name.
@@ -118,6 +121,7 @@ class ReproduceOptions:
     defense_dir: Path | None = None
     dae_history: str = "oracle"
     sensing: str = "ideal"
+    lookahead: str = "received"
     seed: int = 0
     sets: int | None = None
     cases: int | None = None
@@ -138,6 +142,9 @@ class ReproduceOptions:
         from ..sensing import check_sensing
 
         self.sensing = check_sensing(self.sensing)
+        from ..planning.lookahead import check_lookahead
+
+        self.lookahead = check_lookahead(self.lookahead)
         from .executors import EXECUTORS
 
         if self.executor not in EXECUTORS:
@@ -161,6 +168,8 @@ def _planner_row(opts: ReproduceOptions, planner: str, dae: bool) -> dict:
     row = {"planner": planner, "checkpoint": str(opts.checkpoint_dir / f"{stem}.pt")}
     if opts.sensing != "ideal":
         row["sensing"] = opts.sensing
+    if opts.lookahead != "received":
+        row["lookahead"] = opts.lookahead
     if dae:
         row.update(defense="dae", defense_checkpoint=str(opts.defense_dir / "dae.pt"), dae_history=opts.dae_history)
     return row
@@ -330,7 +339,8 @@ def _meta(name: str, opts: ReproduceOptions, stats: dict) -> dict:
     return {"experiment": name, "quick": opts.quick, "sizes": {"sets": sets, "cases": cases},
             "paper_sizes": dict(zip(("sets", "cases"), FULL_SIZES.get(name, (None, None)))),
             "seed": opts.seed, "dae_history": opts.dae_history,
-            **({"sensing": opts.sensing} if opts.sensing != "ideal" else {}), "command": opts.command, "version": __version__,
+            **({"sensing": opts.sensing} if opts.sensing != "ideal" else {}),
+            **({"lookahead": opts.lookahead} if opts.lookahead != "received" else {}), "command": opts.command, "version": __version__,
             "commit": git_commit(), **stats}
 
 
@@ -372,13 +382,21 @@ def _write_table(name: str, opts: ReproduceOptions, table: Table, rows, summarie
     return {"markdown": str(md), "csv": str(csv_path), "json": str(js), "table": table}
 
 
+def _lookahead_notes(opts: ReproduceOptions) -> list[str]:
+    """A note naming a PRIVILEGED lookahead mode (none for the default ``received``)."""
+    if opts.lookahead == "received":
+        return []
+    return [f"Lookahead mode: {opts.lookahead}, PRIVILEGED: the planner reads ground truth "
+            "(docs/planner.md \"Lookahead modes\"); not a deployable planner"]
+
+
 def run_table(name: str, opts: ReproduceOptions) -> dict:
     """Run one table; writes ``OUT/<name>.{md,csv,json}`` and returns their paths and the table."""
     rows = experiment_rows(name, opts)
     results, owner, stats = _run_rows(name, rows, opts)
     notes = [_size_note(name, opts), *_TABLE_NOTES.get(name, []),
              f"DAE history mode of the DAE rows: {opts.dae_history}" + (" (the paper's setting)" if opts.dae_history == "oracle" else ""),
-             *file_notes(rows)]
+             *_lookahead_notes(opts), *file_notes(rows)]
     table, summaries = aggregate(name, rows, results, owner, notes)
     return _write_table(name, opts, table, rows, summaries, stats)
 
@@ -396,7 +414,8 @@ def run_fig6(opts: ReproduceOptions) -> dict:
              for m in per_set}
     sets, cases = opts.sizes("fig6")
     png = plot_fig6(per_set, opts.out / "fig6.png", paper,
-                    title=f"Fig. 6: Biased(2) attack, {sets} sets x {cases} cases, DAE history {opts.dae_history}")
+                    title=f"Fig. 6: Biased(2) attack, {sets} sets x {cases} cases, DAE history {opts.dae_history}"
+                    + (f", PRIVILEGED lookahead {opts.lookahead}" if opts.lookahead != "received" else ""))
     atomic_write_json(opts.out / "fig6.json", {**_meta("fig6", opts, stats), "per_set": per_set, "paper_means": paper})
     return {"png": str(png), "json": str(opts.out / "fig6.json")}
 

@@ -25,6 +25,10 @@ The spec (YAML; every key checked, errors name the key and the value)::
     sensing: lidar                  # optional (docs/sensing.md): a preset or mapping for every
                                     # row, or a list of them: an axis (innermost), labelled
                                     # in a Sensing column; default ideal
+    lookahead: [received, simulator]  # optional (docs/planner.md "Lookahead modes"): the learned
+                                    # planners' lookahead mode of every row, or a list of them (an
+                                    # axis, innermost, in a Lookahead column); all but received are
+                                    # PRIVILEGED (read ground truth); default received
 """
 from __future__ import annotations
 
@@ -59,6 +63,7 @@ SPEC_KEYS = {
     "scenario": "fixed scenario", "robots": "fixed robots per scene", "robot_visible": "fixed robot visibility",
     "case_mode": "fixed case mode", "max_steps": "fixed episode step limit",
     "sensing": "sensing preset or mapping of every row, or a list of them (an axis)",
+    "lookahead": "lookahead mode of every row, or a list of them (an axis; all but received are PRIVILEGED)",
 }
 _FIXED = ("scenario", "robots", "robot_visible", "case_mode", "max_steps")
 #: Entry keys of each axis -> the EvalConfig field they set (``name`` sets the axis' own field).
@@ -179,6 +184,19 @@ def validate_spec(spec: Any) -> dict:
             except (ValueError, TypeError) as err:
                 raise _err(where, str(err)) from None
         out["sensing"] = checked if isinstance(raw, list) else checked[0]
+    if "lookahead" in spec:
+        from ..planning.lookahead import check_lookahead
+
+        raw = spec["lookahead"]
+        items = raw if isinstance(raw, list) else [raw]
+        if not items:
+            raise _err("lookahead", "[] must list at least one mode")
+        for i, item in enumerate(items):
+            try:
+                check_lookahead(item)
+            except ConfigError as err:
+                raise _err(f"lookahead[{i}]" if isinstance(raw, list) else "lookahead", str(err)) from None
+        out["lookahead"] = list(items) if isinstance(raw, list) else items[0]
     return out
 
 
@@ -213,11 +231,13 @@ def _sensing_label(s) -> str:
 
 
 def _row_config(spec: dict, planner: dict, defense: dict, attack: dict, obstacles: list, seed: int,
-                sensing="ideal") -> dict:
+                sensing="ideal", lookahead="received") -> dict:
     cfg: dict = {"sets": spec["sets"], "cases": spec["cases"], "seed": seed, "obstacles": tuple(obstacles),
                  **{k: spec[k] for k in _FIXED if k in spec}}
     if sensing != "ideal":
         cfg["sensing"] = sensing
+    if lookahead != "received":
+        cfg["lookahead"] = lookahead
     for axis, entry in (("planners", planner), ("defenses", defense), ("attacks", attack)):
         cfg.update({_ENTRY_KEYS[axis][k]: v for k, v in entry.items() if _ENTRY_KEYS[axis][k] is not None})
     if "checkpoint" not in cfg and spec["checkpoint_dir"] and cfg["planner"] != "orca":
@@ -231,23 +251,28 @@ def sweep_rows(spec: dict) -> list[dict]:
     rows, seen = [], set()
     sensing = spec.get("sensing", "ideal")
     labelled = "sensing" in spec
+    lookaheads = spec.get("lookahead", "received")
+    lookaheads = lookaheads if isinstance(lookaheads, list) else [lookaheads]
     for p in spec["planners"]:
         for d in spec["defenses"]:
             for a in spec["attacks"]:
                 for o in spec["obstacles"]:
                     for s in spec["seeds"]:
-                        for sn in (sensing if isinstance(sensing, list) else [sensing]):
+                        for sn, la in ((x, y) for x in (sensing if isinstance(sensing, list) else [sensing])
+                                       for y in lookaheads):
                             labels = {"planner": _label(p, "planners"), "defense": _label(d, "defenses"),
                                       "attack": _label(a, "attacks"), "obstacles": f"{o[0]}-{o[1]}", "seed": s}
                             if labelled:
                                 labels["sensing"] = _sensing_label(sn)
+                            if "lookahead" in spec:
+                                labels["lookahead"] = la
                             rid = "|".join(str(v) for v in labels.values())
                             if rid in seen:
                                 raise ConfigError(f"sweep spec: row {rid!r} appears twice (an axis lists the same "
                                                  "entry twice; give one a different 'label')")
                             seen.add(rid)
                             rows.append({"id": rid, "labels": labels,
-                                         "config": _row_config(spec, p, d, a, o, s, sn)})
+                                         "config": _row_config(spec, p, d, a, o, s, sn, la)})
     return rows
 
 
@@ -256,6 +281,9 @@ def _table(name: str, rows: list[dict], summaries: list[dict], notes: list[str])
     sensed = any("sensing" in r["labels"] for r in rows)
     if sensed:
         cols.append(Column("Sensing"))
+    looked = any("lookahead" in r["labels"] for r in rows)
+    if looked:
+        cols.append(Column("Lookahead"))
     for _, label in TABLE_METRICS:
         cols += [Column(f"{label} mean"), Column(f"{label} SD")]
     body = []
@@ -264,6 +292,8 @@ def _table(name: str, rows: list[dict], summaries: list[dict], notes: list[str])
         line = [lab["planner"], lab["defense"], lab["attack"], lab["obstacles"], str(lab["seed"])]
         if sensed:
             line.append(lab.get("sensing", "ideal"))
+        if looked:
+            line.append(lab["lookahead"])
         for m, _ in TABLE_METRICS:
             line += [s[m]["mean"], s[m]["sd"]]
         body.append(line)
@@ -323,6 +353,10 @@ def run_sweep(spec: dict | str | Path, out: str | Path, executor: str = "local",
     summaries = [summarize([res for res, o in zip(results, owner) if o == i]) for i in range(len(rows))]
     notes = [f"{spec['sets']} test sets x {spec['cases']} cases per row; SDs over test sets (ddof 1)",
              *file_notes(rows)]
+    privileged = sorted({r["config"].get("lookahead") for r in rows} - {None})
+    if privileged:
+        notes.append(f"Lookahead modes {', '.join(privileged)} are PRIVILEGED: the planner reads ground truth "
+                     "(docs/planner.md \"Lookahead modes\")")
     table = _table(spec["name"], rows, summaries, notes)
     out.mkdir(parents=True, exist_ok=True)
     header = f"<!-- {command} -->\n" if command else ""
