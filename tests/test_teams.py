@@ -121,7 +121,8 @@ def test_tiny_team_recipe_runs_end_to_end_with_k_trajectories_per_episode(tmp_pa
     # every robot's transitions up to its own terminal step reach the buffer: K per step while all run
     expected = sum(_first_finish(ep, k) for ep in seen for k in range(3))
     assert sum(extended) == expected and expected > sum(ep.shape[0] for ep in seen)
-    assert 0.0 <= meta["final_eval"]["success"] <= 1.0
+    assert 0.0 <= meta["final_eval"]["team_success"] <= meta["final_eval"]["success"] <= 1.0
+    assert "team_success" in meta["validation"][0]
 
 
 # --------------------------------------------------------------- team evaluation

@@ -68,10 +68,12 @@ def eval_config(cfg: dict, cases: int, seed: int, obstacles) -> EvalConfig:
 def validate(value_net, cfg: dict, cases: int, seed: int, obstacles) -> dict:
     """Mean success / collision / timeout / nav_time of the greedy planner over ``cases`` seeded cases.
 
-    With ``env.robots = K > 1`` the cases are K-robot teams (the rates are per robot).
+    With ``env.robots = K > 1`` the cases are K-robot teams (the rates are per robot) and
+    ``team_success`` is added (cases in which every robot reached its goal).
     """
     from ..evaluation.protocol import evaluate
     from ..planning.lookahead import LookaheadPolicy
 
     res = evaluate(eval_config(cfg, cases, seed, obstacles), policy=LookaheadPolicy(value_net), action_mode="discrete")
-    return {m: res[m]["mean"] for m in ("success", "collision", "timeout", "nav_time")}
+    team = ("team_success",) if cfg["env"].get("robots", 1) > 1 else ()
+    return {m: res[m]["mean"] for m in ("success", "collision", "timeout", "nav_time", *team)}
