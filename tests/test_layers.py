@@ -27,7 +27,7 @@ PKG = "torchrl_daecrit"
 PKG_DIR = Path(__file__).resolve().parents[1] / PKG
 #: Top-level modules of the core layer (the package root ``torchrl_daecrit`` is core too).
 CORE = frozenset({"actions", "checkpoint_io", "errors", "geometry", "gym_registration", "keys",
-                  "provenance", "ray_runtime", "resources", "reward"})
+                  "provenance", "ray_runtime", "resources", "reward", "stateful_transform"})
 #: Layer of every group (a subpackage, ``cli`` or ``core``).
 LAYERS = {"core": 0, "envs": 1, "attacks": 1, "sensing": 1, "defenses": 1, "models": 1, "planning": 1,
           "evaluation": 2, "viz": 2, "training": 3, "cli": 4}

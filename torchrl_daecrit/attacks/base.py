@@ -21,15 +21,13 @@ class docstring and in ``docs/attacks.md``).
 """
 from __future__ import annotations
 
-import math
-
 import torch
 from tensordict import TensorDictBase
 from torchrl.data import Binary, Composite
-from torchrl.envs.transforms import Transform
 
 from .. import keys as K
 from ..errors import ConfigError
+from ..stateful_transform import SeededStateTransform, ShapeOnlySpec
 from .context import AttackContext
 from .schedule import AttackSchedule, Targets, nearest_to_robot
 
@@ -39,20 +37,9 @@ __all__ = ["NoAttack", "PositionAttack"]
 BASE_IN_KEYS = (K.OBS_POS, K.OBS_MASK, K.STEP_COUNT, K.TRUE_POS)
 
 
-def non_negative(name: str, value) -> float:
-    """``float(value)`` for a finite number >= 0, else :class:`~torchrl_daecrit.errors.ConfigError` naming it."""
-    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value) or value < 0:
-        raise ConfigError(f"{name} must be a finite number >= 0, got {value!r}")
-    return float(value)
 
 
-def _copy_generator(g: torch.Generator) -> torch.Generator:
-    new = torch.Generator(device=g.device)
-    new.set_state(g.get_state())
-    return new
-
-
-class PositionAttack(Transform):
+class PositionAttack(SeededStateTransform):
     """Base transform of the position deception attacks [Sec. VII-A, VII-C].
 
     Subclasses implement :meth:`corrupt` (one method). The base class handles the
@@ -147,20 +134,6 @@ class PositionAttack(Transform):
         """Whether :meth:`corrupt` may set ``ctx.new_vel`` (then ``OBS_VEL`` is an out_key)."""
         return False
 
-    def manual_seed(self, seed: int | None) -> PositionAttack:
-        """Re-seed the attack's generator (``None``: a fresh random seed)."""
-        if seed is None:
-            self.generator.seed()
-        else:
-            self.generator.manual_seed(int(seed))
-        return self
-
-    def clone(self) -> PositionAttack:
-        """An independent copy: same parameters, its own generator in the same state."""
-        other = super().clone()
-        other.generator = _copy_generator(self.generator)
-        return other
-
     def apply_tensors(
         self,
         pos: torch.Tensor,
@@ -234,7 +207,7 @@ class PositionAttack(Transform):
         """Tensordict keys of this attack's per-episode state (declared in the spec)."""
         cached = self.__dict__.get("_state_keys_cache")
         if cached is None:
-            dummy = _ShapeOnly()
+            dummy = ShapeOnlySpec()
             cached = list(self._schedule_state_specs(dummy)) + list(self.state_specs(dummy))
             self.__dict__["_state_keys_cache"] = cached
         return cached
@@ -256,7 +229,7 @@ class PositionAttack(Transform):
             new_pos, applied = out, ctx.active
         return new_pos, applied
 
-    def _attack_td(self, td: TensorDictBase, reset: bool, offline: bool = False) -> TensorDictBase:
+    def _update_observation(self, td: TensorDictBase, reset: bool, offline: bool = False) -> TensorDictBase:
         pos = td.get(K.OBS_POS, None)
         if pos is None:
             if self.missing_tolerance:
@@ -325,23 +298,7 @@ class PositionAttack(Transform):
         draw = sched.draw_step(mask.shape, self.generator, mask.device)
         return active if draw is None else active & draw
 
-    # --------------------------------------------------------- torchrl hooks
-    def _call(self, next_tensordict: TensorDictBase) -> TensorDictBase:
-        return self._attack_td(next_tensordict, reset=False)
-
-    def _reset(self, tensordict: TensorDictBase, tensordict_reset: TensorDictBase) -> TensorDictBase:
-        # Fresh state for every row; torchrl merges where(~_reset, old, new) afterwards.
-        return self._attack_td(tensordict_reset, reset=True)
-
-    def _step(self, tensordict: TensorDictBase, next_tensordict: TensorDictBase) -> TensorDictBase:
-        # Carry the per-episode state of time t into the observation at t+1.
-        for k in self.state_keys:
-            if k not in next_tensordict.keys():
-                v = tensordict.get(k, None)
-                if v is not None:
-                    next_tensordict.set(k, v)
-        return self._call(next_tensordict)
-
+    # --------------------------------------------------------- torchrl hooks (SeededStateTransform)
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
         """Attack a tensordict outside an env (e.g. replay-buffer samples) as a step.
 
@@ -349,7 +306,7 @@ class PositionAttack(Transform):
         drawn fresh, except for attacks whose state is a history
         (:meth:`needs_history`), which raise :class:`~torchrl_daecrit.errors.ConfigError`.
         """
-        return self._attack_td(tensordict, reset=False, offline=True)
+        return self._update_observation(tensordict, reset=False, offline=True)
 
     def transform_observation_spec(self, observation_spec: Composite) -> Composite:
         pos_spec = observation_spec[K.OBS_POS]
@@ -373,13 +330,6 @@ class PositionAttack(Transform):
             f"end_step={s.end_step}, targets={s.targets!r}, probability={s.probability})"
         )
 
-
-class _ShapeOnly:
-    """Stand-in spec used only to list state-key names."""
-
-    shape = torch.Size([1, 1, 2])
-    device = None
-    dtype = torch.float32
 
 
 class NoAttack(PositionAttack):

@@ -5,7 +5,8 @@ import torch
 from torchrl.data import Unbounded
 
 from ..errors import ConfigError
-from .base import PositionAttack, non_negative
+from ..stateful_transform import non_negative
+from .base import PositionAttack
 from .context import AttackContext
 
 __all__ = ["Biased"]

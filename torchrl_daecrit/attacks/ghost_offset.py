@@ -7,7 +7,7 @@ from __future__ import annotations
 
 import torch
 
-from .base import non_negative
+from ..stateful_transform import non_negative
 from .context import AttackContext
 from .direction import DirectionAttack
 

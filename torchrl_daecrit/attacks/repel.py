@@ -8,7 +8,8 @@ from __future__ import annotations
 import torch
 
 from .. import keys as K
-from .base import PositionAttack, non_negative
+from ..stateful_transform import non_negative
+from .base import PositionAttack
 from .context import AttackContext
 
 __all__ = ["Repel"]

@@ -8,7 +8,7 @@ from __future__ import annotations
 import torch
 
 from .. import keys as K
-from .base import non_negative
+from ..stateful_transform import non_negative
 from .context import AttackContext
 from .direction import DirectionAttack
 

@@ -26,29 +26,15 @@ import math
 import torch
 from tensordict import TensorDictBase
 from torchrl.data import Binary, Composite
-from torchrl.envs.transforms import Transform
 
 from .. import keys as K
 from ..errors import ConfigError
+from ..stateful_transform import SeededStateTransform, ShapeOnlySpec
 
-__all__ = ["SensingTransform", "non_negative"]
-
-
-def non_negative(name: str, value, *, positive: bool = False) -> float:
-    """``float(value)`` for a finite number >= 0 (> 0 with ``positive``), else ConfigError naming it."""
-    ok = not isinstance(value, bool) and isinstance(value, (int, float)) and math.isfinite(value)
-    if not ok or value < 0 or (positive and value == 0):
-        raise ConfigError(f"{name} must be a finite number {'> 0' if positive else '>= 0'}, got {value!r}")
-    return float(value)
+__all__ = ["SensingTransform"]
 
 
-def _copy_generator(g: torch.Generator) -> torch.Generator:
-    new = torch.Generator(device=g.device)
-    new.set_state(g.get_state())
-    return new
-
-
-class SensingTransform(Transform):
+class SensingTransform(SeededStateTransform):
     """Base transform of the sensing models (docs/sensing.md).
 
     Subclasses implement :meth:`sense`. Args:
@@ -104,21 +90,7 @@ class SensingTransform(Transform):
 
     @property
     def state_keys(self) -> list[str]:
-        return list(self.state_specs(_ShapeOnly()).keys())
-
-    def manual_seed(self, seed: int | None) -> SensingTransform:
-        """Re-seed the generator (``None``: a fresh random seed)."""
-        if seed is None:
-            self.generator.seed()
-        else:
-            self.generator.manual_seed(int(seed))
-        return self
-
-    def clone(self) -> SensingTransform:
-        """An independent copy: same parameters, its own generator in the same state."""
-        other = super().clone()
-        other.generator = _copy_generator(self.generator)
-        return other
+        return list(self.state_specs(ShapeOnlySpec()).keys())
 
     def randn(self, like: torch.Tensor) -> torch.Tensor:
         """Standard normal noise shaped like ``like`` from the transform's generator."""
@@ -129,7 +101,7 @@ class SensingTransform(Transform):
         return torch.rand(shape, generator=self.generator).to(device)
 
     # ------------------------------------------------------------ application
-    def _sense_td(self, td: TensorDictBase, reset: bool, offline: bool = False) -> TensorDictBase:
+    def _update_observation(self, td: TensorDictBase, reset: bool, offline: bool = False) -> TensorDictBase:
         pos = td.get(K.OBS_POS)
         vel = td.get(K.OBS_VEL)
         mask = td.get(K.OBS_MASK, None)
@@ -164,26 +136,10 @@ class SensingTransform(Transform):
             td.set(k, v)
         return td
 
-    # --------------------------------------------------------- torchrl hooks
-    def _call(self, next_tensordict: TensorDictBase) -> TensorDictBase:
-        return self._sense_td(next_tensordict, reset=False)
-
-    def _reset(self, tensordict: TensorDictBase, tensordict_reset: TensorDictBase) -> TensorDictBase:
-        # Fresh state for every row; torchrl merges where(~_reset, old, new) afterwards.
-        return self._sense_td(tensordict_reset, reset=True)
-
-    def _step(self, tensordict: TensorDictBase, next_tensordict: TensorDictBase) -> TensorDictBase:
-        # Carry the per-episode state of time t into the observation at t+1.
-        for k in self.state_keys:
-            if k not in next_tensordict.keys():
-                v = tensordict.get(k, None)
-                if v is not None:
-                    next_tensordict.set(k, v)
-        return self._call(next_tensordict)
-
+    # --------------------------------------------------------- torchrl hooks (SeededStateTransform)
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
         """Apply to a tensordict outside an env (e.g. replay-buffer samples) as a step."""
-        return self._sense_td(tensordict, reset=False, offline=True)
+        return self._update_observation(tensordict, reset=False, offline=True)
 
     def transform_observation_spec(self, observation_spec: Composite) -> Composite:
         pos_spec = observation_spec[K.OBS_POS]
@@ -200,11 +156,3 @@ class SensingTransform(Transform):
 
     def __repr__(self) -> str:
         return f"{type(self).__name__}({self._repr_args()})"
-
-
-class _ShapeOnly:
-    """Stand-in spec used only to list state-key names."""
-
-    shape = torch.Size([1, 1, 2])
-    device = None
-    dtype = torch.float32

@@ -4,7 +4,8 @@ from __future__ import annotations
 import torch
 from torchrl.data import Unbounded
 
-from .base import SensingTransform, non_negative
+from ..stateful_transform import non_negative
+from .base import SensingTransform
 
 __all__ = ["VelocityBias"]
 

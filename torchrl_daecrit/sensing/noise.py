@@ -1,7 +1,8 @@
 """Gaussian measurement noise on the received positions and velocities (docs/sensing.md)."""
 from __future__ import annotations
 
-from .base import SensingTransform, non_negative
+from ..stateful_transform import non_negative
+from .base import SensingTransform
 
 __all__ = ["GaussianNoise"]
 
