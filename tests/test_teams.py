@@ -182,3 +182,34 @@ def test_reproduce_teams_runs_end_to_end(tmp_path, monkeypatch):
         assert len(r[-1].split(" / ")) == r[0]
     k1 = {(r[1], r[2]): r for r in rows if r[0] == 1}
     assert all(r[5] == r[7] for r in k1.values())  # one robot: the team is the robot
+
+
+def test_robots_curriculum_runs_equal_shares_of_episodes_with_each_k(tmp_path, monkeypatch):
+    from torchrl_daecrit.training import envs as E
+    from torchrl_daecrit.training import imitation as I  # noqa: F401 - imports make_training_env from .envs at call time
+    from torchrl_daecrit.training import rl_loop
+    from torchrl_daecrit.training.value_rl import ValueTrainer
+
+    cfg = load_recipe(TINY, ["env.robots=[1, 2]", "env.obstacles=[0,2]", "validation.obstacles=[0,2]",
+                             "imitation.episodes=4", "rl.episodes=16", "validation.every=0", "final_eval.cases=2"])
+    assert cfg["env"]["robots"] == [1, 2] and E.robots_of(cfg, 0) == 1 and E.robots_of(cfg) == 2
+    built, seen = [], []
+    make = E.make_training_env
+
+    def spy(cfg_, batch, mode, seed, robots=None):
+        env = make(cfg_, batch, mode, seed, robots=robots)
+        built.append((mode, getattr(env, "base_env", env).K))
+        return env
+
+    monkeypatch.setattr(E, "make_training_env", spy)
+    monkeypatch.setattr(rl_loop, "make_training_env", spy)
+    split = rl_loop.split_episodes
+    monkeypatch.setattr(rl_loop, "split_episodes", lambda b: seen.append(b[K.ROBOT_STATE].ndim) or split(b))
+    meta = ValueTrainer(cfg, tmp_path / "run", quiet=True).run()
+    assert built == [("velocity", 1), ("discrete", 1), ("discrete", 2)]  # imitation: the first K
+    assert seen == [2, 2, 3, 3]  # 2 batches of 4 episodes with K = 1 ([T, 9]), then 2 with K = 2 ([T, 2, 9])
+    assert meta["episodes"] == 16 and "team_success" in meta["final_eval"]  # evaluated with the last K
+    with pytest.raises(ConfigError, match="env.robots"):
+        load_recipe(TINY, ["env.robots=[]"])
+    with pytest.raises(ConfigError, match="env.robots"):
+        load_recipe(TINY, ["env.robots=[2, 0]"])

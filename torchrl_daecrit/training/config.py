@@ -49,7 +49,8 @@ DEFAULTS: dict[str, Any] = {
         "scenario": "circle_crossing",
         "robot_visible": False,
         # learned robots per episode, sharing the value net (Algorithm 2; docs/teams.md): each
-        # robot's transitions go into the replay memory, the others are agents of its joint state
+        # robot's transitions go into the replay memory, the others are agents of its joint state;
+        # a list [K1, K2, ...] is a curriculum: equal shares of rl.episodes with K1, then K2, ...
         "robots": 1,
     },
     # sensing of the training env (docs/sensing.md): a preset, a mapping, or a list of presets
@@ -101,7 +102,6 @@ _MAX_SEED = 2**31 - 1
 _RANGES = {
     "seed": (0, _MAX_SEED),
     "env.batch": (1, 1024),
-    "env.robots": (1, 16),
     "imitation.episodes": (0, None),
     "imitation.epochs": (0, None),
     "imitation.lr": (0.0, None),
@@ -194,6 +194,15 @@ def _walk(cfg: dict, defaults: dict, prefix: str = ""):
             yield path, value, default
 
 
+def _check_robots(value: Any) -> Any:
+    """``env.robots``: K in [1, 16], or a non-empty list of them (a curriculum over K)."""
+    items = value if isinstance(value, list) else [value]
+    if not items or any(isinstance(k, bool) or not isinstance(k, int) or not 1 <= k <= 16 for k in items):
+        raise ConfigError(f"config key 'env.robots'={value!r} must be an integer in [1, 16] or a non-empty list of them "
+                          "(a curriculum over K)")
+    return list(value) if isinstance(value, list) else value
+
+
 def _check_value(path: str, value: Any, default: Any, schema: _Schema = _VALUE) -> Any:
     if path == "sensing" and schema is _VALUE:
         from ..sensing import check_sensing
@@ -202,6 +211,8 @@ def _check_value(path: str, value: Any, default: Any, schema: _Schema = _VALUE) 
             return check_sensing(value)
         except ConfigError as err:
             raise ConfigError(f"config key 'sensing'={value!r}: {err}") from None
+    if path == "env.robots" and schema is _VALUE:
+        return _check_robots(value)
     if path in schema.nullable:
         if value is None:
             return None
@@ -246,7 +257,7 @@ def _check_combination(cfg: dict) -> None:
     from ..evaluation.config import check_scene_capacity
 
     scenario = cfg["env"]["scenario"]
-    robots = cfg["env"]["robots"]
+    robots = max(cfg["env"]["robots"]) if isinstance(cfg["env"]["robots"], list) else cfg["env"]["robots"]
     for key in ("env.obstacles", "validation.obstacles"):
         head, tail = key.split(".")
         what = f"config key {key!r}={cfg[head][tail]!r}" + (f" with 'env.robots'={robots}" if robots > 1 else "")

@@ -16,7 +16,16 @@ from ..envs.crowd import CrowdNavEnv
 from ..evaluation.config import EvalConfig
 from ..evaluation.stack import make_stack, stack_transforms
 
-__all__ = ["stack_kwargs", "make_training_env", "check_defense", "eval_config", "validate"]
+__all__ = ["stack_kwargs", "make_training_env", "check_defense", "eval_config", "validate", "robots_of"]
+
+
+def robots_of(cfg: dict, which: int = -1) -> int:
+    """The recipe's learned robots per episode: ``env.robots``, or entry ``which`` of a curriculum list.
+
+    Imitation uses the first entry, validation and the final evaluation the last (docs/teams.md).
+    """
+    r = cfg["env"].get("robots", 1)
+    return r[which] if isinstance(r, list) else r
 
 
 def stack_kwargs(cfg: dict, seed: int | None = None) -> dict:
@@ -44,13 +53,18 @@ def check_defense(cfg: dict) -> None:
         stack_transforms(**stack_kwargs(cfg))
 
 
-def make_training_env(cfg: dict, batch: int, action_mode: str, seed: int):
+def make_training_env(cfg: dict, batch: int, action_mode: str, seed: int, robots: int | None = None):
     """``batch`` parallel episodes of the recipe's env (seeded training stream ``seed``), defense in the loop.
 
     Built through the one env -> attack -> defense stack (``evaluation.stack.make_stack``).
+    ``robots``: learned robots per episode (default: :func:`robots_of` the recipe, last entry). With a
+    curriculum the obstacle slots are padded so that every K gives the same view rows.
     """
     e = cfg["env"]
-    robots = {"num_robots": e["robots"]} if e.get("robots", 1) > 1 else {}  # K robots per episode (docs/teams.md)
+    k = robots_of(cfg) if robots is None else robots
+    robots = {"num_robots": k} if k > 1 else {}  # K robots per episode (docs/teams.md)
+    if isinstance(e.get("robots"), list):  # a curriculum: the same N = K - 1 + n_max rows for every K (one replay memory)
+        robots["n_max"] = e["obstacles"][1] + max(e["robots"]) - k
     base = CrowdNavEnv(batch_size=batch, obstacles=tuple(e["obstacles"]), scenario=e["scenario"],
                        robot_visible=e["robot_visible"], action_mode=action_mode, seed=seed, **robots)
     return make_stack(base, **stack_kwargs(cfg, seed))
@@ -62,7 +76,7 @@ def eval_config(cfg: dict, cases: int, seed: int, obstacles) -> EvalConfig:
     return EvalConfig(planner=cfg["net"], defense=d["name"], defense_checkpoint=d["checkpoint"],
                       dae_history=d["history"], obstacles=tuple(obstacles), sets=1, cases=cases, seed=seed,
                       scenario=cfg["env"]["scenario"], robot_visible=cfg["env"]["robot_visible"],
-                      robots=cfg["env"].get("robots", 1))
+                      robots=robots_of(cfg))
 
 
 def validate(value_net, cfg: dict, cases: int, seed: int, obstacles) -> dict:
@@ -75,5 +89,5 @@ def validate(value_net, cfg: dict, cases: int, seed: int, obstacles) -> dict:
     from ..planning.lookahead import LookaheadPolicy
 
     res = evaluate(eval_config(cfg, cases, seed, obstacles), policy=LookaheadPolicy(value_net), action_mode="discrete")
-    team = ("team_success",) if cfg["env"].get("robots", 1) > 1 else ()
+    team = ("team_success",) if robots_of(cfg) > 1 else ()
     return {m: res[m]["mean"] for m in ("success", "collision", "timeout", "nav_time", *team)}

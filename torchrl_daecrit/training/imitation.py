@@ -189,13 +189,13 @@ def imitation_stage(cfg: dict, learner, logger, state: dict, quiet: bool = True)
     seed + 3), the kept transitions (the last ``rl.capacity``) into
     ``learner.rb``, and the target net := the online net.
     """
-    from .envs import make_training_env
+    from .envs import make_training_env, robots_of
     from .progress import Progress
 
     c = cfg["imitation"]
     t0 = time.perf_counter()
     bar = Progress(c["episodes"], "imitation: ORCA demonstrations", quiet)
-    env = make_training_env(cfg, min(64, c["episodes"]), "velocity", IL_DOMAIN + cfg["seed"])
+    env = make_training_env(cfg, min(64, c["episodes"]), "velocity", IL_DOMAIN + cfg["seed"], robots=robots_of(cfg, 0))
     data, counts = collect_demonstrations(env, c["episodes"], safety_space=c["safety_space"],
                                           discount=learner.loss.discount, progress=bar.update)
     bar.close()

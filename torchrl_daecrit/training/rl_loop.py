@@ -40,7 +40,7 @@ from torchrl.envs import TransformedEnv
 from .. import keys as K
 from ..planning.exploration import with_exploration
 from ..planning.lookahead import LookaheadPolicy
-from .envs import make_training_env
+from .envs import make_training_env, robots_of
 from .imitation import REPLAY_KEYS, robot_trajectories
 from .learner import Learner
 from .progress import Progress
@@ -138,14 +138,34 @@ def _batches(collector, base, sampler: AsyncSampler | None):
 
 def rl_stage(cfg: dict, learner: Learner, state: dict, logger, save: Callable[[], None],
              validate: Callable[[int, int, list], dict], quiet: bool = True) -> None:
-    """Run value RL until ``state["episodes"]`` reaches ``rl.episodes`` (continuing a resumed ``state``)."""
+    """Run value RL until ``state["episodes"]`` reaches ``rl.episodes`` (continuing a resumed ``state``).
+
+    A curriculum ``env.robots: [K1, K2, ...]`` runs equal shares of ``rl.episodes`` with K1
+    robots, then K2, ... (one env per phase; the episode stream, the schedules and the replay
+    memory go on across the phases; a resumed run continues in its phase).
+    """
+    curriculum = cfg["env"].get("robots", 1)
+    if not isinstance(curriculum, list):
+        return _rl_phase(cfg, learner, state, logger, save, validate, quiet)
+    total = cfg["rl"]["episodes"]
+    for j, k in enumerate(curriculum):
+        end = total * (j + 1) // len(curriculum)
+        if state["episodes"] < end:
+            _rl_phase(cfg, learner, state, logger, save, validate, quiet, robots=k, until=end)
+    return None
+
+
+def _rl_phase(cfg: dict, learner: Learner, state: dict, logger, save: Callable[[], None],
+              validate: Callable[[int, int, list], dict], quiet: bool = True, robots: int | None = None,
+              until: int | None = None) -> None:
+    """Value RL with ``robots`` robots per episode (default: the recipe's) until ``until`` episodes (default ``rl.episodes``)."""
     rl = cfg["rl"]
-    total = rl["episodes"]
+    total = rl["episodes"] if until is None else until
     if state["episodes"] >= total:
         return
     B = cfg["env"]["batch"]
-    robots = cfg["env"].get("robots", 1)
-    env = make_training_env(cfg, B, "discrete", RL_DOMAIN + cfg["seed"])
+    robots = robots_of(cfg) if robots is None else robots
+    env = make_training_env(cfg, B, "discrete", RL_DOMAIN + cfg["seed"], robots=robots)
     base = env.base_env if isinstance(env, TransformedEnv) else env
     base._episode_counter = state["env_episode_counter"]
     use_async = rl.get("async", False)
