@@ -186,7 +186,6 @@ def test_reproduce_teams_runs_end_to_end(tmp_path, monkeypatch):
 
 def test_robots_curriculum_runs_equal_shares_of_episodes_with_each_k(tmp_path, monkeypatch):
     from torchrl_daecrit.training import envs as E
-    from torchrl_daecrit.training import imitation as I  # noqa: F401 - imports make_training_env from .envs at call time
     from torchrl_daecrit.training import rl_loop
     from torchrl_daecrit.training.value_rl import ValueTrainer
 
