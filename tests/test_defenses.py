@@ -624,3 +624,15 @@ def test_defense_reads_only_declared_keys_and_declares_its_writes():
     assert d.out_keys == [K.OBS_POS, K.RECEIVED_POS, K.DEFENSE_ACTIVE, *d.state_keys] and d.in_keys_inv == []
     specs = d.state_specs(env.observation_spec[K.OBS_POS])
     assert list(specs) == d.state_keys and specs["dae_prev_recv"].shape == (2, 3, 2)
+
+
+def test_defense_weights_file_names_the_file_each_defense_loads():
+    from pathlib import Path
+
+    from torchrl_daecrit.defenses.registry import SHIPPED_CHECKPOINTS, defense_weights_file, shipped_checkpoint
+
+    assert defense_weights_file("none") is None
+    assert defense_weights_file("delorean") is None  # no weights
+    assert defense_weights_file("dae") == shipped_checkpoint("dae")
+    assert defense_weights_file("kalman").name == SHIPPED_CHECKPOINTS["kalman"]
+    assert defense_weights_file("dae", "runs/x/dae.pt") == Path("runs/x/dae.pt")

@@ -21,7 +21,7 @@ from torchrl_daecrit.defenses.ssr import SSRDefense
 from torchrl_daecrit.resources import shipped_file
 from torchrl_daecrit.errors import ConfigError
 
-__all__ = ["DEFENSE_NAMES", "SHIPPED_CHECKPOINTS", "make_defense", "shipped_checkpoint"]
+__all__ = ["DEFENSE_NAMES", "SHIPPED_CHECKPOINTS", "defense_weights_file", "make_defense", "shipped_checkpoint"]
 
 #: name -> the shipped checkpoint file it loads by default.
 SHIPPED_CHECKPOINTS = {"dae": "dae.pt", "kalman": "ssr.pt", "ssr": "ssr.pt", "pid_piper": "pid_piper.pt",
@@ -35,6 +35,18 @@ def shipped_checkpoint(name: str) -> Path:
     if name not in SHIPPED_CHECKPOINTS:
         raise ValueError(f"defense {name!r} has no checkpoint; those with one: {sorted(SHIPPED_CHECKPOINTS)}")
     return shipped_file(SHIPPED_CHECKPOINTS[name])
+
+
+def defense_weights_file(name: str, checkpoint: str | Path | None = None) -> Path | None:
+    """The weight file defense ``name`` loads: ``checkpoint`` if given, else the shipped one.
+
+    ``None`` for ``"none"`` and for defenses without weights (Delorean); not checked for existence.
+    """
+    if name == "none":
+        return None
+    if checkpoint:
+        return Path(checkpoint)
+    return shipped_checkpoint(name) if name in SHIPPED_CHECKPOINTS else None
 
 
 def make_defense(name: str, checkpoint: str | Path | None = _DEFAULT, **kwargs: Any) -> PositionDefense:

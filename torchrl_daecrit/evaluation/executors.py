@@ -61,19 +61,9 @@ RESULT_FIELDS = ("key", "cell", "version", "metrics", "per_robot", "outcomes", "
 log = logging.getLogger(__name__)
 
 
-def _defense_file(cfg: EvalConfig) -> Path | None:
-    if cfg.defense == "none":
-        return None
-    if cfg.defense_checkpoint:
-        return Path(cfg.defense_checkpoint)
-    from ..defenses.registry import SHIPPED_CHECKPOINTS, shipped_checkpoint
-
-    return shipped_checkpoint(cfg.defense) if cfg.defense in SHIPPED_CHECKPOINTS else None
-
-
 def make_cell(cfg: EvalConfig, set_index: int) -> dict:
     """The cell for test set ``set_index`` of ``cfg`` (a plain JSON-able dict)."""
-    from .planners import planner_checkpoint
+    from .planners import defense_checkpoint, planner_checkpoint
 
     if not (isinstance(set_index, int) and not isinstance(set_index, bool) and set_index >= 0):
         raise ConfigError(f"set_index={set_index!r} must be an integer >= 0")
@@ -82,7 +72,7 @@ def make_cell(cfg: EvalConfig, set_index: int) -> dict:
         d.pop(k, None)
     ckpt = planner_checkpoint(cfg)
     d["checkpoint"] = None if ckpt is None else str(ckpt)
-    dfile = _defense_file(cfg)
+    dfile = defense_checkpoint(cfg)
     d["defense_checkpoint"] = None if dfile is None else str(dfile)
     d["checkpoint_sha256"] = file_sha256(ckpt)
     d["defense_checkpoint_sha256"] = file_sha256(dfile)

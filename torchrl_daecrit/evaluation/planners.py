@@ -35,13 +35,9 @@ def planner_checkpoint(cfg: EvalConfig) -> Path | None:
 
 def defense_checkpoint(cfg: EvalConfig) -> Path | None:
     """The weight file of ``cfg``'s defense (``None`` when it loads none); not checked for existence."""
-    if cfg.defense == "none":
-        return None
-    if cfg.defense_checkpoint:
-        return Path(cfg.defense_checkpoint)
-    from ..defenses.registry import SHIPPED_CHECKPOINTS, shipped_checkpoint
+    from ..defenses.registry import defense_weights_file
 
-    return shipped_checkpoint(cfg.defense) if cfg.defense in SHIPPED_CHECKPOINTS else None
+    return defense_weights_file(cfg.defense, cfg.defense_checkpoint)
 
 
 def weights_record(cfg: EvalConfig) -> dict:

@@ -111,14 +111,9 @@ def _train_one(cfg: dict, run_dir: str, quiet: bool = True) -> dict:
 
 
 def _defense_file(cfg: dict) -> Path | None:
-    d = cfg["defense"]
-    if d["name"] == "none":
-        return None
-    if d["checkpoint"]:
-        return Path(d["checkpoint"])
-    from ..defenses.registry import SHIPPED_CHECKPOINTS, shipped_checkpoint
+    from ..defenses.registry import defense_weights_file
 
-    return shipped_checkpoint(d["name"]) if d["name"] in SHIPPED_CHECKPOINTS else None
+    return defense_weights_file(cfg["defense"]["name"], cfg["defense"]["checkpoint"])
 
 
 def _seed_task(cfg: dict, run_dir: str, weights: dict) -> dict:
