@@ -14,11 +14,20 @@ import math
 
 import torch
 from tensordict import TensorDictBase
+from torchrl.data import Unbounded
 from torchrl.envs.transforms import Transform
 
 from .errors import ConfigError
 
-__all__ = ["SeededStateTransform", "ShapeOnlySpec", "copy_generator", "non_negative"]
+__all__ = [
+    "SeededStateTransform",
+    "ShapeOnlySpec",
+    "copy_generator",
+    "history_fill",
+    "history_push",
+    "history_spec",
+    "non_negative",
+]
 
 
 def non_negative(name: str, value, *, positive: bool = False) -> float:
@@ -34,6 +43,23 @@ def copy_generator(g: torch.Generator) -> torch.Generator:
     new = torch.Generator(device=g.device)
     new.set_state(g.get_state())
     return new
+
+
+def history_spec(pos_spec, steps: int) -> Unbounded:
+    """Spec of a ``steps``-deep history of ``[*b, N, 2]`` values: ``[*b, steps, N, 2]``, index 0 = newest."""
+    shape = pos_spec.shape
+    hist = torch.Size([*shape[:-2], steps, *shape[-2:]])
+    return Unbounded(shape=hist, dtype=pos_spec.dtype, device=pos_spec.device)
+
+
+def history_fill(x: torch.Tensor, steps: int) -> torch.Tensor:
+    """A history whose every entry is ``x`` (``[*b, N, 2]`` -> ``[*b, steps, N, 2]``), e.g. at reset."""
+    return x.unsqueeze(-3).expand(*x.shape[:-2], steps, *x.shape[-2:]).clone()
+
+
+def history_push(hist: torch.Tensor, x: torch.Tensor) -> torch.Tensor:
+    """``x`` becomes the newest entry of ``hist``; the oldest one drops out."""
+    return torch.cat([x.unsqueeze(-3), hist[..., :-1, :, :]], dim=-3)
 
 
 class ShapeOnlySpec:

@@ -2,10 +2,10 @@
 from __future__ import annotations
 
 import torch
-from torchrl.data import Unbounded
 
 from .. import keys as K
 from ..errors import ConfigError
+from ..stateful_transform import history_fill, history_push, history_spec
 from .base import PositionAttack
 from .context import AttackContext
 
@@ -54,21 +54,17 @@ class Delay(PositionAttack):
     def state_specs(self, pos_spec) -> dict:
         if self.steps == 1:
             return {}
-        shape = pos_spec.shape
-        hist = torch.Size([*shape[:-2], self.steps, *shape[-2:]])
-        return {self.history_key: Unbounded(shape=hist, dtype=pos_spec.dtype, device=pos_spec.device)}
+        return {self.history_key: history_spec(pos_spec, self.steps)}
 
     def init_state(self, pos, true_pos, ctx) -> dict:
         if self.steps == 1:
             return {}
-        hist = true_pos.unsqueeze(-3).expand(*true_pos.shape[:-2], self.steps, *true_pos.shape[-2:])
-        return {self.history_key: hist.clone()}
+        return {self.history_key: history_fill(true_pos, self.steps)}
 
     def advance_state(self, pos, true_pos, ctx) -> dict:
         if self.steps == 1:
             return {}
-        hist = ctx.state[self.history_key]
-        return {self.history_key: torch.cat([true_pos.unsqueeze(-3), hist[..., :-1, :, :]], dim=-3)}
+        return {self.history_key: history_push(ctx.state[self.history_key], true_pos)}
 
     def _repr_args(self) -> str:
         return f"steps={self.steps!r}"

@@ -1,10 +1,8 @@
 """Latency: the received positions and velocities are those of ``steps`` steps earlier (docs/sensing.md)."""
 from __future__ import annotations
 
-import torch
-from torchrl.data import Unbounded
-
 from ..errors import ConfigError
+from ..stateful_transform import history_fill, history_push, history_spec
 from .base import SensingTransform
 
 __all__ = ["Latency"]
@@ -41,21 +39,15 @@ class Latency(SensingTransform):
         return f"{self.state_prefix}_pos_history", f"{self.state_prefix}_vel_history"
 
     def state_specs(self, pos_spec) -> dict:
-        shape = pos_spec.shape
-        hist = torch.Size([*shape[:-2], self.steps, *shape[-2:]])
-        return {k: Unbounded(shape=hist, dtype=pos_spec.dtype, device=pos_spec.device) for k in self.history_keys}
+        return {k: history_spec(pos_spec, self.steps) for k in self.history_keys}
 
     def init_state(self, pos, vel, mask) -> dict:
-        def fill(x):
-            return x.unsqueeze(-3).expand(*x.shape[:-2], self.steps, *x.shape[-2:]).clone()
-
         kp, kv = self.history_keys
-        return {kp: fill(pos), kv: fill(vel)}
+        return {kp: history_fill(pos, self.steps), kv: history_fill(vel, self.steps)}
 
     def advance_state(self, pos, vel, state) -> dict:
         kp, kv = self.history_keys
-        return {kp: torch.cat([pos.unsqueeze(-3), state[kp][..., :-1, :, :]], dim=-3),
-                kv: torch.cat([vel.unsqueeze(-3), state[kv][..., :-1, :, :]], dim=-3)}
+        return {kp: history_push(state[kp], pos), kv: history_push(state[kv], vel)}
 
     def sense(self, pos, vel, mask, td, state):
         kp, kv = self.history_keys
