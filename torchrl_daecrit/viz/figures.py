@@ -28,6 +28,16 @@ __all__ = ["FIG7_OBSTACLE_GOALS", "fig7_scenario", "plot_fig6", "plot_fig7", "pl
 FIG7_OBSTACLE_GOALS = ((4.0, -4.0), (-4.0, -4.0), (-4.0, 4.0), (4.0, 4.0))
 
 
+def _save(fig, path: Path, title: str, dpi: int) -> Path:
+    """Title, lay out, write ``path`` and close ``fig``; returns ``path``."""
+    if title:
+        fig.suptitle(title, fontsize=10)
+    fig.tight_layout()
+    fig.savefig(path, dpi=dpi)
+    plt.close(fig)
+    return path
+
+
 def fig7_scenario() -> Scenario:
     """Fig. 7's scene: robot (0, -4) -> (0, 4), four obstacles from ``-goal`` to ``goal``."""
     goals = np.asarray(FIG7_OBSTACLE_GOALS, dtype=np.float64)
@@ -75,12 +85,7 @@ def plot_fig6(
         ax.set_ylabel(label)
         ax.set_ylim(0, 1.05)
         ax.legend(fontsize=7, loc="upper center", bbox_to_anchor=(0.5, -0.2), ncol=2, frameon=False)
-    if title:
-        fig.suptitle(title, fontsize=10)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return _save(fig, path, title, dpi=110)
 
 
 def plot_fig7(panels: Sequence[tuple[str, Trajectory]], path: str | Path, title: str = "") -> Path:
@@ -100,12 +105,7 @@ def plot_fig7(panels: Sequence[tuple[str, Trajectory]], path: str | Path, title:
         draw_trajectory(ax, traj, label, show_sent=True)
     for ax in list(axes.flat)[n:]:
         ax.set_visible(False)
-    if title:
-        fig.suptitle(title, fontsize=10)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return _save(fig, path, title, dpi=110)
 
 
 def plot_teams(series: Mapping[str, Mapping[str, Sequence[float]]], path: str | Path, title: str = "") -> Path:
@@ -137,9 +137,4 @@ def plot_teams(series: Mapping[str, Mapping[str, Sequence[float]]], path: str | 
         ax.grid(alpha=0.3)
     axes[0].set_ylabel("rate")
     axes[1].legend(fontsize=7, loc="lower left")
-    if title:
-        fig.suptitle(title, fontsize=10)
-    fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
-    return path
+    return _save(fig, path, title, dpi=120)
