@@ -266,3 +266,45 @@ def test_init_checkpoint_errors_name_the_problem(tmp_path):
         cfg = load_recipe(TINY, [f"init.checkpoint={path}", "imitation.episodes=0", "rl.episodes=0", "final_eval.cases=0"])
         with pytest.raises((ValueError, FileNotFoundError), match=needle):
             ValueTrainer(cfg, tmp_path / "run", quiet=True).run()
+
+
+def test_lookahead_key_choices_and_rules():
+    from torchrl_daecrit.planning.lookahead import LOOKAHEAD_MODES
+    from torchrl_daecrit.training.config import _CHOICES
+
+    assert _CHOICES["lookahead"] == LOOKAHEAD_MODES
+    assert load_recipe(TINY)["lookahead"] == "received"  # the default: Algorithm 1's deployable planner
+    with pytest.raises(ValueError, match="'lookahead'='oracle'"):
+        load_recipe(TINY, ["lookahead=oracle"])
+    with pytest.raises(ValueError, match=r"'lookahead'='simulator'.*'env.robots'=2"):
+        load_recipe(TINY, ["lookahead=simulator", "env.robots=2"])
+    with pytest.raises(ValueError, match=r"'lookahead'='simulator_clean'.*robot_visible'=True"):
+        load_recipe(TINY, ["lookahead=simulator_clean", "env.robot_visible=true"])
+
+
+def test_privileged_lookahead_trains_acts_and_is_named(tmp_path, monkeypatch):
+    """``lookahead: simulator``: the training env exposes the next state, the behaviour policy and
+    validation use the mode, and the run's metrics and planner file name it PRIVILEGED."""
+    from torchrl_daecrit.planning import lookahead as la
+    from torchrl_daecrit.training import envs, rl_loop
+    from torchrl_daecrit.training.value_rl import ValueTrainer
+
+    modes = []
+
+    class Spy(la.LookaheadPolicy):
+        def __init__(self, *a, **kw):
+            super().__init__(*a, **kw)
+            modes.append(self.lookahead_mode)
+
+    monkeypatch.setattr(rl_loop, "LookaheadPolicy", Spy)
+    monkeypatch.setattr(la, "LookaheadPolicy", Spy)  # validation imports it from the module
+    cfg = load_recipe(TINY, ["lookahead=simulator", "imitation.episodes=4", "rl.episodes=8", "validation.every=8",
+                             "final_eval.cases=2"])
+    env = envs.make_training_env(cfg, 2, "discrete", 0)
+    assert K.TRUE_NEXT_POS in env.reset().keys()
+    meta = ValueTrainer(cfg, tmp_path, quiet=True).run()
+    assert modes and set(modes) == {"simulator"}  # behaviour policy, validation and final evaluation
+    assert "PRIVILEGED" in meta["lookahead"]
+    assert "PRIVILEGED" in json.loads((tmp_path / "metrics.json").read_text())["lookahead"]
+    _, payload = load_planner(tmp_path / "planner.pt")
+    assert payload["meta"]["lookahead"].startswith("simulator (PRIVILEGED")

@@ -56,6 +56,10 @@ DEFAULTS: dict[str, Any] = {
     # sensing of the training env (docs/sensing.md): a preset, a mapping, or a list of presets
     # for domain randomisation (row b of the batched env uses entry b mod len); validation runs ideal
     "sensing": "ideal",
+    # the behaviour policy's one-step lookahead (docs/planner.md "Lookahead modes"): received (the
+    # deployable planner, Algorithm 1) or a PRIVILEGED mode that reads ground truth while acting
+    # (CrowdNav trains with query_env on); validation and the final evaluation use the same mode
+    "lookahead": "received",
     "defense": {  # frozen defense transform in the loop (DAE-X models)
         "name": "none",
         "checkpoint": None,
@@ -126,6 +130,7 @@ _RANGES = {
 }
 _CHOICES = {
     "net": NETS,
+    "lookahead": ("received", "true_reward", "simulator", "simulator_clean"),
     "env.scenario": ("circle_crossing", "square_crossing"),
     "defense.name": ("none", "dae", "kalman", "ssr", "pid_piper", "delorean"),
     "defense.history": ("oracle", "recursive", "received"),
@@ -262,6 +267,12 @@ def _check_combination(cfg: dict) -> None:
         head, tail = key.split(".")
         what = f"config key {key!r}={cfg[head][tail]!r}" + (f" with 'env.robots'={robots}" if robots > 1 else "")
         check_scene_capacity(scenario, cfg[head][tail][1], robots, what=what)
+    from ..planning.lookahead import NEXT_STATE_MODES
+
+    if cfg["lookahead"] in NEXT_STATE_MODES and (robots > 1 or cfg["env"]["robot_visible"]):
+        raise ConfigError(f"config key 'lookahead'={cfg['lookahead']!r} (PRIVILEGED) needs one robot that the obstacles "
+                          f"do not see; got 'env.robots'={cfg['env']['robots']!r}, "
+                          f"'env.robot_visible'={cfg['env']['robot_visible']!r}")
     rl = cfg["rl"]
     if rl["batch_size"] > rl["capacity"]:
         raise ConfigError(f"config key 'rl.batch_size'={rl['batch_size']} is larger than 'rl.capacity'={rl['capacity']}: "

@@ -15,8 +15,14 @@ import torch
 from ..envs.crowd import CrowdNavEnv
 from ..evaluation.config import EvalConfig
 from ..evaluation.stack import make_stack, stack_transforms
+from ..planning.lookahead import NEXT_STATE_MODES
 
-__all__ = ["stack_kwargs", "make_training_env", "check_defense", "eval_config", "validate", "robots_of"]
+__all__ = ["stack_kwargs", "make_training_env", "check_defense", "eval_config", "validate", "robots_of", "lookahead_of"]
+
+
+def lookahead_of(cfg: dict) -> str:
+    """The recipe's lookahead mode (``received``, or a PRIVILEGED mode; docs/planner.md)."""
+    return cfg.get("lookahead", "received")
 
 
 def robots_of(cfg: dict, which: int = -1) -> int:
@@ -65,6 +71,8 @@ def make_training_env(cfg: dict, batch: int, action_mode: str, seed: int, robots
     robots = {"num_robots": k} if k > 1 else {}  # K robots per episode (docs/teams.md)
     if isinstance(e.get("robots"), list):  # a curriculum: the same N = K - 1 + n_max rows for every K (one replay memory)
         robots["n_max"] = e["obstacles"][1] + max(e["robots"]) - k
+    if lookahead_of(cfg) in NEXT_STATE_MODES:  # a PRIVILEGED lookahead reads the simulator's next state
+        robots["expose_next_state"] = True
     base = CrowdNavEnv(batch_size=batch, obstacles=tuple(e["obstacles"]), scenario=e["scenario"],
                        robot_visible=e["robot_visible"], action_mode=action_mode, seed=seed, **robots)
     return make_stack(base, **stack_kwargs(cfg, seed))
@@ -76,7 +84,7 @@ def eval_config(cfg: dict, cases: int, seed: int, obstacles) -> EvalConfig:
     return EvalConfig(planner=cfg["net"], defense=d["name"], defense_checkpoint=d["checkpoint"],
                       dae_history=d["history"], obstacles=tuple(obstacles), sets=1, cases=cases, seed=seed,
                       scenario=cfg["env"]["scenario"], robot_visible=cfg["env"]["robot_visible"],
-                      robots=robots_of(cfg))
+                      robots=robots_of(cfg), lookahead=lookahead_of(cfg))
 
 
 def validate(value_net, cfg: dict, cases: int, seed: int, obstacles) -> dict:
@@ -88,6 +96,7 @@ def validate(value_net, cfg: dict, cases: int, seed: int, obstacles) -> dict:
     from ..evaluation.protocol import evaluate
     from ..planning.lookahead import LookaheadPolicy
 
-    res = evaluate(eval_config(cfg, cases, seed, obstacles), policy=LookaheadPolicy(value_net), action_mode="discrete")
+    res = evaluate(eval_config(cfg, cases, seed, obstacles), policy=LookaheadPolicy(value_net, lookahead=lookahead_of(cfg)),
+                   action_mode="discrete")
     team = ("team_success",) if robots_of(cfg) > 1 else ()
     return {m: res[m]["mean"] for m in ("success", "collision", "timeout", "nav_time", *team)}

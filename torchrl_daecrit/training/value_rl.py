@@ -31,7 +31,7 @@ from .. import __version__
 from ..checkpoint_io import atomic_write_json
 from ..models.checkpoints import check_planner_for, load_planner_into, save_planner
 from ..provenance import git_commit
-from .envs import check_defense, validate
+from .envs import check_defense, lookahead_of, validate
 from .imitation import IL_DOMAIN, imitation_stage
 from .learner import Learner
 from .rl_loop import RL_DOMAIN, rl_stage
@@ -154,6 +154,9 @@ class ValueTrainer:
             "final_eval": {"cases": fe["cases"], "seed": fe["seed"], "obstacles": self.cfg["env"]["obstacles"], **final},
             "validation": self.state["validation"],
         }
+        mode = lookahead_of(self.cfg)
+        if mode != "received":  # the result files name a PRIVILEGED training / evaluation mode
+            meta["lookahead"] = f"{mode} (PRIVILEGED: the behaviour policy and the evaluations read ground truth)"
         d = self.cfg["defense"]
         defense = None if d["name"] == "none" else copy.deepcopy(d)
         save_planner(self.run_dir / "planner.pt", self.value_net, net=self.cfg["net"], defense=defense, meta=meta)
