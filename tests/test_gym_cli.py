@@ -87,6 +87,34 @@ def test_render_writes_png(tmp_path):
     assert out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
 
+def test_render_frames_writes_a_strip_of_a_team_episode(tmp_path, capsys):
+    import matplotlib.image as mpimg
+
+    argv = ["render", "--planner", "orca", "--robots", "3", "--obstacles", "2-2", "--quiet"]
+    widths = {}
+    for frames in (2, 4):
+        out = tmp_path / f"strip{frames}.png"
+        assert main([*argv, "--frames", str(frames), "--out", str(out)]) == 0
+        assert out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+        widths[frames] = mpimg.imread(out).shape[1]
+    assert widths[4] > 1.8 * widths[2]  # the snapshots side by side
+    assert main([*argv, "--frames", "13", "--out", str(tmp_path / "x.png")]) == 2
+    assert "--frames 13" in capsys.readouterr().err
+
+
+def test_trajectory_upto_cuts_the_episode_and_keeps_the_outcome_at_its_end():
+    import numpy as np
+
+    from torchrl_daecrit.viz.trajectory import Trajectory
+
+    tr = Trajectory(np.zeros((11, 2, 2)), np.zeros((11, 3, 2)), np.zeros((2, 2)), np.zeros((3, 2)),
+                    ["success", "collision"], sent=np.zeros((11, 3, 2)))
+    assert tr.steps == 10 and tr.upto(4).robots.shape[0] == 5 and tr.upto(4).sent.shape[0] == 5
+    assert tr.upto(4).outcome == [] and tr.upto(10).outcome == ["success", "collision"]
+    with pytest.raises(ValueError, match="t=11"):
+        tr.upto(11)
+
+
 def test_demo_uses_shipped_weights_and_writes_table_and_figures(tmp_path, capsys):
     from torchrl_daecrit.evaluation.planners import shipped_planner
 
@@ -98,5 +126,6 @@ def test_demo_uses_shipped_weights_and_writes_table_and_figures(tmp_path, capsys
     assert "DAE-Crit-LSTM" in out and "Crit-LSTM" in out
     pngs = list(tmp_path.rglob("*.png"))
     assert any("fig6" in p.name for p in pngs) and any("fig7" in p.name for p in pngs)
+    assert (tmp_path / "team_episode.png").is_file() and "team episode" in out  # 4 robots, the team planner
     assert all(p.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" for p in pngs)
     assert list(tmp_path.rglob("table1*.md")) and list(tmp_path.rglob("table1*.csv"))

@@ -243,25 +243,34 @@ def cmd_evaluate(args) -> int:
     return 0
 
 
-def cmd_render(args) -> int:
+def _record_case(cfg, case: int):
+    """Run case ``case`` of set 0 of ``cfg`` with its planner and stack; return its trajectory."""
     from .evaluation.planners import make_planner
     from .evaluation.protocol import make_cases, make_eval_env
-    from .viz.trajectory import plot_trajectory, record_episode
+    from .viz.trajectory import record_episode
+
+    policy, mode = make_planner(cfg)
+    env = make_eval_env(cfg, 1, mode)
+    getattr(env, "base_env", env).queue_cases([make_cases(cfg, 0)[case]])
+    return record_episode(env, policy)
+
+
+def cmd_render(args) -> int:
+    from .viz.trajectory import plot_strip, plot_trajectory
 
     if args.case < 0:
         raise ConfigError(f"--case {args.case} must be an integer >= 0 (a case index of set 0)")
+    if not 1 <= args.frames <= 12:
+        raise ConfigError(f"--frames {args.frames} must be 1 (one plot) or 2..12 (a strip of snapshots)")
     _check_out("--out", args.out, "file")
     args.sets, args.cases = 1, args.case + 1
     cfg = _eval_config(args)
     _check_not_an_input("--out", args.out, cfg)
-    policy, mode = make_planner(cfg)
-    env = make_eval_env(cfg, 1, mode)
-    base = getattr(env, "base_env", env)
-    base.queue_cases([make_cases(cfg, 0)[args.case]])
-    traj = record_episode(env, policy)
+    traj = _record_case(cfg, args.case)
     title = f"{cfg.planner} | defense {cfg.defense} | attack {cfg.attack} | case {args.case}: {', '.join(traj.outcome)}"
-    path = plot_trajectory(traj, args.out, title=title)
-    print(f"wrote {path} ({', '.join(traj.outcome)}, {traj.robots.shape[0] - 1} steps)")
+    path = (plot_trajectory(traj, args.out, title=title) if args.frames == 1
+            else plot_strip(traj, args.out, frames=args.frames, title=title))
+    print(f"wrote {path} ({', '.join(traj.outcome)}, {traj.steps} steps)")
     return 0
 
 
@@ -270,7 +279,8 @@ def cmd_demo(args) -> int:
 
     Evaluates Crit-LSTM and DAE-Crit-LSTM with and without the Table I attack
     (Biased(2) on every obstacle from step 1) on a small seeded set, prints the
-    comparison table, and writes Fig. 6 and one Fig. 7 trajectory PNG.
+    comparison table, and writes Fig. 6, the Fig. 7 trajectory PNGs and a team episode strip
+    (4 robots with the shipped team planner).
     """
     from .evaluation.reproduce import ReproduceOptions, reproduce
 
@@ -288,7 +298,24 @@ def cmd_demo(args) -> int:
     print(f"wrote {t1['markdown']}, {t1['csv']}")
     for name in ("fig6", "fig7"):
         print(f"wrote {done[name]['png']}")
+    print(f"wrote {_demo_team_episode(out, args.seed)}")
     return 0
+
+
+def _demo_team_episode(out: Path, seed: int) -> str:
+    """A team episode (Algorithm 2, docs/teams.md): 4 robots running the shipped team planner
+    among 0..5 ORCA obstacles, case 0 of the seed's set, drawn as a strip of 4 snapshots."""
+    from .evaluation.config import EvalConfig
+    from .resources import shipped_dir
+    from .viz.trajectory import plot_strip
+
+    ckpt = shipped_dir("checkpoints") / "crit_lstm_team.pt"
+    cfg = EvalConfig(planner="crit_lstm", checkpoint=str(ckpt), robots=4, obstacles=(0, 5), sets=1, cases=1, seed=seed)
+    traj = _record_case(cfg, 0)
+    path = plot_strip(traj, out / "team_episode.png", frames=4,
+                      title=f"4 learned robots ({ckpt.name}) among {traj.obstacles.shape[1]} ORCA obstacles, "
+                            f"seed {seed}: {', '.join(traj.outcome)}")
+    return f"{path} (team episode: {', '.join(traj.outcome)})"
 
 
 def _check_ray_flags(args, executors: tuple[str, ...]) -> None:
@@ -514,6 +541,8 @@ def build_parser() -> argparse.ArgumentParser:
     _add_eval_flags(p)
     p.add_argument("--case", type=_int_flag(MAX_CASES), default=0, help="case index in set 0")
     p.add_argument("--out", required=True, help="PNG path (not one of the weight files it loads)")
+    p.add_argument("--frames", type=int, default=1,
+                   help="1: the whole episode in one plot; 2-12: a strip of that many snapshots in time")
     p.set_defaults(func=cmd_render)
 
     p = sub.add_parser("train", help="run a training recipe (YAML) with key=value overrides")

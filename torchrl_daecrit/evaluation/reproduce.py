@@ -81,6 +81,11 @@ TABLE4_PLANNERS = (("cadrl", "CADRL"), ("sarl", "SARL"), ("lstm_rl", "LSTM-RL"))
 TEAM_ROBOTS = (1, 2, 3, 4, 6)
 TEAM_OBSTACLES = (0, 5)
 TEAM_DEFENSES = (("none", "Crit-LSTM"), ("dae", "DAE-Crit-LSTM"), ("deployable", "Crit-LSTM + deployable"))
+#: The team-trained planner (``recipes/crit_lstm_team*.yaml``) under the same defenses: its weights
+#: file in the checkpoint folder, and each defense's method label.
+TEAM_PLANNER = "crit_lstm_team.pt"
+TEAM_TRAINED = (("none", "Crit-LSTM (team)"), ("dae", "Crit-LSTM (team) + DAE"),
+                ("deployable", "Crit-LSTM (team) + deployable"))
 
 
 class MissingCheckpoints(FileNotFoundError):
@@ -223,13 +228,16 @@ def experiment_rows(name: str, opts: ReproduceOptions) -> list[dict]:
     elif name == "teams":
         for robots in TEAM_ROBOTS:
             for attack in ("N", "Y"):
-                for defense, method in TEAM_DEFENSES:
-                    cfg = {**_defense_row(opts, defense), "obstacles": TEAM_OBSTACLES, "robots": robots}
-                    if defense == "none":
-                        cfg.pop("defense", None)
-                    if attack == "Y":
-                        cfg.update(TABLE1_ATTACK)
-                    add({"robots": robots, "attack": attack, "defense": defense, "method": method}, cfg)
+                for team, methods in ((False, TEAM_DEFENSES), (True, TEAM_TRAINED)):
+                    for defense, method in methods:
+                        cfg = {**_defense_row(opts, defense), "obstacles": TEAM_OBSTACLES, "robots": robots}
+                        if team:  # the team-trained Crit-LSTM, whatever the defense in front of it
+                            cfg["checkpoint"] = str(opts.checkpoint_dir / TEAM_PLANNER)
+                        if defense == "none":
+                            cfg.pop("defense", None)
+                        if attack == "Y":
+                            cfg.update(TABLE1_ATTACK)
+                        add({"robots": robots, "attack": attack, "defense": defense, "method": method}, cfg)
     else:  # table4
         for planner, label in TABLE4_PLANNERS:
             for attack in ("N", "Y"):

@@ -18,7 +18,7 @@ import torch  # noqa: E402
 
 from .. import keys as K  # noqa: E402
 
-__all__ = ["Trajectory", "record_episode", "plot_trajectory", "draw_trajectory"]
+__all__ = ["Trajectory", "record_episode", "plot_trajectory", "plot_strip", "draw_trajectory"]
 
 
 @dataclass
@@ -35,6 +35,21 @@ class Trajectory:
     #: attack, before any defense), ``seen`` as the planner got it (after the defense).
     sent: np.ndarray | None = None
     seen: np.ndarray | None = None
+    dt: float = 0.25  # the env's time step (s)
+
+    @property
+    def steps(self) -> int:
+        """Steps of the episode (``T``)."""
+        return self.robots.shape[0] - 1
+
+    def upto(self, t: int) -> "Trajectory":
+        """The episode's first ``t`` steps (``0 <= t <= T``); the outcome is kept only at ``t = T``."""
+        if not 0 <= t <= self.steps:
+            raise ValueError(f"step t={t} is outside the episode's 0..{self.steps}")
+        cut = lambda a: None if a is None else a[: t + 1]  # noqa: E731
+        return Trajectory(self.robots[: t + 1], self.obstacles[: t + 1], self.robot_goals, self.obstacle_goals,
+                          list(self.outcome) if t == self.steps else [], cut(self.received), cut(self.sent),
+                          cut(self.seen), self.dt)
 
 
 def record_episode(env, policy, max_steps: int = 200) -> Trajectory:
@@ -80,6 +95,7 @@ def record_episode(env, policy, max_steps: int = 200) -> Trajectory:
         received=np.stack(received),
         sent=np.stack(sent),
         seen=np.stack(seen),
+        dt=float(base.dt),
     )
 
 
@@ -91,6 +107,7 @@ def draw_trajectory(
     radius: float = 0.3,
     show_sent: bool = False,
     legend: bool = True,
+    mark_now: bool = False,
 ) -> None:
     """Draw one episode on a matplotlib axis (Fig. 7 style).
 
@@ -98,7 +115,8 @@ def draw_trajectory(
     lines, goals as crosses; a red cross marks a collision. ``show_sent`` adds
     the positions robot 0 received for each obstacle where they differ from the
     truth (attacked) as faint dots and, where a defense then changed them, what
-    the planner saw as small open squares.
+    the planner saw as small open squares. ``mark_now`` draws each obstacle's last position
+    as a filled circle (the snapshots of :func:`plot_strip`).
     """
     colors = plt.cm.tab10(np.linspace(0, 1, 10))
     T = traj.robots.shape[0]
@@ -106,6 +124,8 @@ def draw_trajectory(
         c = colors[(j + 1) % 10]
         ax.plot(traj.obstacles[:, j, 0], traj.obstacles[:, j, 1], "-", color=c, lw=1.2, label=f"obstacle {j + 1}")
         ax.plot(*traj.obstacle_goals[j], "x", color=c, ms=6)
+        if mark_now:
+            ax.add_patch(plt.Circle(traj.obstacles[-1, j], radius, fill=True, color=c, alpha=0.35))
         if show_sent and traj.sent is not None and j < traj.sent.shape[1]:
             off = np.linalg.norm(traj.sent[:, j] - traj.obstacles[:, j], axis=-1) > 1e-6
             if off.any():
@@ -144,5 +164,34 @@ def plot_trajectory(traj: Trajectory, path: str | Path, title: str = "", every: 
     draw_trajectory(ax, traj, title, every, radius)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def plot_strip(traj: Trajectory, path: str | Path, frames: int = 4, title: str = "", every: int = 4,
+               radius: float = 0.3) -> Path:
+    """Write a PNG strip of ``frames`` snapshots of the episode, evenly spaced in time up to its end.
+
+    Panel i shows the trajectories up to step ``round(i T / (frames - 1))`` (the last panel is the
+    whole episode, with its outcome); used for team episodes, where one plot of every robot's whole
+    path hides who was where when.
+    """
+    if isinstance(frames, bool) or not isinstance(frames, int) or not 2 <= frames <= 12:
+        raise ValueError(f"frames={frames!r} must be an integer in [2, 12]")
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    T = traj.steps
+    steps = sorted({round(i * T / (frames - 1)) for i in range(frames)})
+    fig, axes = plt.subplots(1, len(steps), figsize=(3.6 * len(steps), 3.9), squeeze=False)
+    for ax, t in zip(axes[0], steps):
+        part = traj.upto(t)
+        ends = ", ".join(f"{part.outcome.count(o)} {o}" for o in ("success", "collision", "timeout")
+                         if o in part.outcome)
+        label = f"t = {t * traj.dt:.2f} s (step {t})" + (f": {ends}" if ends else "")
+        draw_trajectory(ax, part, label, every, radius, legend=False, mark_now=True)
+    if title:
+        fig.suptitle(title, fontsize=10)
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
     plt.close(fig)
     return path
