@@ -146,7 +146,7 @@ _NAME = re.compile(r"[A-Za-z0-9][A-Za-z0-9_.-]*")
 FIT_DEFAULTS: dict[str, Any] = {
     "stage": "dae",
     "name": None,  # run name (TensorBoard experiment); default: the model
-    "model": "dae",  # dae | ssr | pid_piper | deployable | robust
+    "model": "dae",  # dae | ssr | pid_piper | kalman_noise | deployable | robust
     "out": None,  # checkpoint path (required)
     "samples": 138_500,  # training samples (paper: 138,500)
     "val_samples": 20_000,
@@ -156,9 +156,13 @@ FIT_DEFAULTS: dict[str, Any] = {
     "activation": "leaky_relu",  # DAE hidden activation
     "standardise": True,  # DAE input standardisation
     "tensorboard": None,  # TensorBoard folder for the losses
+    # sensing preset of the fit data (docs/sensing-defenses.md): dae/ssr/pid_piper/kalman_noise learn from
+    # the received values with true targets; ideal = exact data, the paper's fits
+    "sensing": "ideal",
+    "dae_history": "oracle",  # DAE history inputs: oracle (true p_{t-1}, v_{t-1}) | sensed (received)
 }
 #: Models a fit recipe can name.
-FIT_MODELS = ("dae", "ssr", "pid_piper", "deployable", "robust")
+FIT_MODELS = ("dae", "ssr", "pid_piper", "kalman_noise", "deployable", "robust")
 #: ``stage:`` values of a recipe: value training (also: no ``stage`` key) and the defense fits.
 STAGES = ("value", "dae")
 
@@ -179,7 +183,9 @@ _FIT = _Schema(
     FIT_DEFAULTS,
     ranges={"samples": (1, None), "val_samples": (1, None), "data_seed": (0, _MAX_SEED - 1), "seeds": (1, None),
             "updates": (1, None)},
-    choices={"stage": ("dae",), "model": FIT_MODELS},
+    # sensing: the preset names of sensing.PRESETS (run_fit checks them with check_sensing too)
+    choices={"stage": ("dae",), "model": FIT_MODELS, "sensing": ("ideal", "lidar", "radar", "broadcast"),
+             "dae_history": ("oracle", "sensed")},
     nullable={"name": str, "out": str, "seeds": int, "updates": int, "tensorboard": str},
 )
 
