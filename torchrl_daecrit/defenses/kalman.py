@@ -17,6 +17,15 @@ Two backends over the same tensordict state (``kf_mean`` ``[*b, N, 2]`` and
 ``"filterpy"`` (one ``filterpy.kalman.KalmanFilter`` per entry; the reference
 the tests hold the torch path against, to 1e-5). A missing (non-finite)
 measurement skips the update (prediction only).
+
+**Identified noise (optional).** ``daecrit train recipes/sensing/kalman_PRESET.yaml``
+(:mod:`torchrl_daecrit.training.fit_kalman`) identifies the dynamics and Q, R from
+ORCA data under a sensing preset and writes a :class:`KalmanModel` checkpoint
+(schema ``torchrl_daecrit.kalman``). :meth:`KalmanDefense.from_checkpoint` (what
+``make_defense("kalman", checkpoint=...)`` and ``defense_checkpoint`` use) takes
+either file: an SSR checkpoint gives the dynamics with the hand-set Q, R above
+(the default), a Kalman checkpoint its own dynamics, Q and R. An explicit
+``Q=``/``R=`` option overrides the file's (docs/sensing-defenses.md).
 """
 from __future__ import annotations
 
@@ -28,10 +37,14 @@ import torch
 from filterpy.kalman import KalmanFilter
 
 from torchrl_daecrit.defenses.base import DefenseInput, PositionDefense
+from torchrl_daecrit.defenses.checkpoint import load_checkpoint, save_checkpoint
 from torchrl_daecrit.defenses.ssr import SSRModel
 from torchrl_daecrit.errors import ConfigError
 
-__all__ = ["KalmanDefense", "DEFAULT_Q", "DEFAULT_R", "DEFAULT_P0"]
+__all__ = ["KalmanDefense", "KalmanModel", "DEFAULT_Q", "DEFAULT_R", "DEFAULT_P0", "KALMAN_SCHEMA", "KALMAN_VERSION"]
+
+KALMAN_SCHEMA = "torchrl_daecrit.kalman"
+KALMAN_VERSION = 1
 
 #: Calibrated process noise (× I), see the module docstring.
 DEFAULT_Q = 0.07
@@ -50,6 +63,49 @@ def _as_cov(value, name: str) -> torch.Tensor:
     if not torch.allclose(t, t.T) or torch.linalg.eigvalsh(t).min() < 0:
         raise ConfigError(f"{name} must be symmetric positive semi-definite, got {t.tolist()}")
     return t
+
+
+class KalmanModel:
+    """Identified Kalman-filter model: dynamics (an :class:`SSRModel`), process noise Q, measurement noise R.
+
+    Written by :func:`torchrl_daecrit.training.fit_kalman.fit_kalman`; Q and R are
+    ``2x2`` (float64), checked like the defense's (finite, symmetric PSD).
+    """
+
+    def __init__(self, dynamics: SSRModel, Q, R) -> None:
+        if not isinstance(dynamics, SSRModel):
+            raise ConfigError(f"KalmanModel dynamics must be an SSRModel, got {type(dynamics).__name__}")
+        self.dynamics = dynamics
+        self.Q = _as_cov(Q, "Q")
+        self.R = _as_cov(R, "R")
+
+    def state_dict(self) -> dict[str, torch.Tensor]:
+        return {**self.dynamics.state_dict(), "Q": self.Q, "R": self.R}
+
+    def save(self, path: str | os.PathLike, meta: dict | None = None) -> None:
+        save_checkpoint(path, schema=KALMAN_SCHEMA, version=KALMAN_VERSION, config={},
+                        state_dict=self.state_dict(), meta=meta)
+
+    @classmethod
+    def load(cls, path: str | os.PathLike) -> KalmanModel:
+        payload = load_checkpoint(path, schema=KALMAN_SCHEMA, version=KALMAN_VERSION)
+        sd = payload["state_dict"]
+        try:
+            return cls(SSRModel(sd["A"], sd["B"], sd["c"]), sd["Q"], sd["R"])
+        except (KeyError, RuntimeError, ValueError, ConfigError) as err:
+            raise ConfigError(f"checkpoint {str(path)!r} does not hold a Kalman model (A, B, c, Q, R): {err}") from err
+
+    def __repr__(self) -> str:
+        return f"KalmanModel(Q={self.Q.tolist()}, R={self.R.tolist()})"
+
+
+def _schema_of(path: str | os.PathLike):
+    """The ``schema`` of a checkpoint file, or None when it cannot be read (the loader then says why)."""
+    try:
+        payload = torch.load(path, map_location="cpu", weights_only=True)
+    except Exception:  # missing, truncated, foreign: SSRModel.load raises the named error
+        return None
+    return payload.get("schema") if isinstance(payload, dict) else None
 
 
 class KalmanDefense(PositionDefense):
@@ -93,7 +149,18 @@ class KalmanDefense(PositionDefense):
         """Uses the SSR model stored at ``path`` (``checkpoints/ssr.pt``) as dynamics."""
         return cls(SSRModel.load(path), **kwargs)
 
-    from_checkpoint = from_ssr
+    @classmethod
+    def from_checkpoint(cls, path: str | os.PathLike, **kwargs) -> KalmanDefense:
+        """An SSR checkpoint (dynamics; hand-set Q, R) or a :class:`KalmanModel` one (dynamics, Q, R).
+
+        Explicit ``Q=``/``R=`` keyword options override the file's values.
+        """
+        if _schema_of(path) != KALMAN_SCHEMA:
+            return cls.from_ssr(path, **kwargs)
+        km = KalmanModel.load(path)
+        kwargs.setdefault("Q", km.Q)
+        kwargs.setdefault("R", km.R)
+        return cls(km.dynamics, **kwargs)
 
     @property
     def F(self) -> torch.Tensor:

@@ -71,7 +71,8 @@ def make_defense(name: str, checkpoint: str | Path | None = _DEFAULT, **kwargs: 
     if name == "delorean":
         return DeloreanDefense(**kwargs)
     if name == "kalman":
-        return KalmanDefense(**kwargs) if checkpoint is None else KalmanDefense.from_ssr(checkpoint, **kwargs)
+        # an SSR file (dynamics, hand-set Q/R) or a fitted Kalman file (dynamics, Q, R): kalman.py
+        return KalmanDefense(**kwargs) if checkpoint is None else KalmanDefense.from_checkpoint(checkpoint, **kwargs)
     if name == "ssr":
         return SSRDefense(**kwargs) if checkpoint is None else SSRDefense.from_checkpoint(checkpoint, **kwargs)
     if name == "deployable":

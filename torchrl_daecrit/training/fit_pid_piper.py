@@ -1,6 +1,12 @@
-"""The PID-Piper fit: its LSTM predictor by MSE on clean ORCA data, several seeds, best on validation.
+"""The PID-Piper fit: its LSTM predictor by MSE on ORCA data, several seeds, best on validation.
 
-The CUSUM drift b is the 99th percentile of the clean validation residual at
+The windows are the *received* (p, v) of each trajectory and the target the
+*true* p_t: the truth for exact data (``sensing: ideal``), the sensed stream
+under a sensing preset (docs/sensing-defenses.md). A window with a missing
+received entry (dropped, out of range) is left out of the fit and of the
+validation numbers.
+
+The CUSUM drift b is the 99th percentile of the (attack-free) validation residual at
 t >= 2 (t = 1 is a start-up transient: the obstacles start from rest, v_0 = 0).
 """
 from __future__ import annotations
@@ -34,21 +40,27 @@ class PIDPiperFitConfig:
 def pid_piper_windows(data: OrcaData, history: int = 10) -> tuple[torch.Tensor, ...]:
     """(hist_pos ``[M, H, 2]``, hist_vel ``[M, H, 2]``, target p_t ``[M, 2]``, t ``[M]``) for t >= 1.
 
-    Steps before t = 0 repeat the first state, as the defense's reset does.
+    The history is the received (p, v) (:attr:`OrcaData.received_trajectories`),
+    the target the true p_t. Steps before t = 0 repeat the first state, as the
+    defense's reset does. Windows with a non-finite (missing) entry are dropped.
     """
     hp, hv, tgt, ts = [], [], [], []
     offs = torch.arange(-history, 0)
-    for tr in data.trajectories:
+    for tr, rec in zip(data.trajectories, data.received_trajectories):
         T = tr.shape[0]
         if T < 2:
             continue
         t = torch.arange(1, T)
         idx = (t.unsqueeze(1) + offs).clamp_min(0)  # [T-1, H]
-        hp.append(tr[idx, 0:2])
-        hv.append(tr[idx, 2:4])
+        hp.append(rec[idx, 0:2])
+        hv.append(rec[idx, 2:4])
         tgt.append(tr[1:, 0:2])
         ts.append(t)
-    return torch.cat(hp), torch.cat(hv), torch.cat(tgt), torch.cat(ts)
+    hp, hv, tgt, ts = torch.cat(hp), torch.cat(hv), torch.cat(tgt), torch.cat(ts)
+    if data.sensed_trajectories is None:
+        return hp, hv, tgt, ts
+    ok = torch.isfinite(hp).all(-1).all(-1) & torch.isfinite(hv).all(-1).all(-1)
+    return hp[ok], hv[ok], tgt[ok], ts[ok]
 
 
 def fit_pid_piper(train: OrcaData, val: OrcaData, cfg: PIDPiperFitConfig = PIDPiperFitConfig(),
@@ -86,6 +98,6 @@ def fit_pid_piper(train: OrcaData, val: OrcaData, cfg: PIDPiperFitConfig = PIDPi
         if val_err["mean"] < best_val:
             best, best_val = model, val_err["mean"]
             best.drift.fill_(val_err["p99_t_ge_2"])
-    report = {"config": asdict(cfg), "best_seed": min(runs, key=lambda r: r["val"]["mean"])["seed"],
+    report = {"config": asdict(cfg), "windows": {"train": len(tgt), "val": len(vtgt)}, "best_seed": min(runs, key=lambda r: r["val"]["mean"])["seed"],
               "best_val_mean": best_val, "drift_b": float(best.drift), "runs": runs}
     return best, report

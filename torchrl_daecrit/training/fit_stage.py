@@ -1,12 +1,17 @@
 """The defense-fit stage: ``daecrit train R.yaml`` for a ``stage: dae`` recipe.
 
-Collects clean ORCA data (:func:`~.orca_data.collect_orca_data`, training seed
-``data_seed``, validation ``data_seed + 1``), runs the recipe's fit
-(:mod:`.fit_dae`, :mod:`.fit_ssr`, :mod:`.fit_pid_piper`, :mod:`.fit_deployable`, :mod:`.fit_robust`)
+Collects ORCA data (:func:`~.orca_data.collect_orca_data`, training seed
+``data_seed``, validation ``data_seed + 1``; with the recipe's ``sensing`` preset,
+exact observations by default), runs the recipe's fit
+(:mod:`.fit_dae`, :mod:`.fit_ssr`, :mod:`.fit_pid_piper`, :mod:`.fit_kalman`,
+:mod:`.fit_deployable`, :mod:`.fit_robust`)
 and writes the checkpoint ``out`` with a ``.json`` sidecar next to it (the
 command, the config, the commit, data summaries, timings and the fit report).
 The recipe keys are :data:`~.config.FIT_DEFAULTS`, validated by
-:func:`~.config.load_config`.
+:func:`~.config.load_config`. ``sensing`` (a preset name, docs/sensing-defenses.md)
+applies to the dae, ssr, pid_piper and kalman_noise fits: they learn from the received
+values with true targets; ``dae_history`` (``oracle`` | ``sensed``) picks the DAE's
+history inputs.
 """
 from __future__ import annotations
 
@@ -19,12 +24,13 @@ from pathlib import Path
 import torch
 
 from ..checkpoint_io import atomic_write_json
+from ..errors import ConfigError
 from ..provenance import git_commit
 from .config import Recipe
 from .fit_common import strip_logs
 from .orca_data import collect_orca_data
 
-__all__ = ["run_fit", "fit_command"]
+__all__ = ["SENSING_FITS", "check_fit_sensing", "run_fit", "fit_command"]
 
 
 def fit_command(recipe: Recipe) -> str:
@@ -37,7 +43,8 @@ def _fit(cfg: dict, train, val, logger) -> tuple[object, dict, dict]:
     if cfg["model"] == "dae":
         from .fit_dae import DAEFitConfig, fit_dae
 
-        fit_cfg = DAEFitConfig(activation=cfg["activation"], standardise=cfg["standardise"])
+        fit_cfg = DAEFitConfig(activation=cfg["activation"], standardise=cfg["standardise"],
+                               history=cfg["dae_history"])
         if cfg["seeds"] is not None:
             fit_cfg.seeds = cfg["seeds"]
         if cfg["updates"] is not None:
@@ -66,10 +73,36 @@ def _fit(cfg: dict, train, val, logger) -> tuple[object, dict, dict]:
 
         model, report = fit_robust(train, val)
         return model, report, report["summary"]
+    if cfg["model"] == "kalman_noise":  # the Kalman filter's dynamics and Q, R (a KalmanModel file)
+        from .fit_kalman import fit_kalman
+
+        model, report = fit_kalman(train, val)
+        return model, report, {"val": report["val"], "Q": report["Q"], "R": report["R"]}
     from .fit_ssr import fit_ssr
 
     model, report = fit_ssr(train, val)
     return model, report, {"val": report["val"], "A": report["A"], "B": report["B"], "c": report["c"]}
+
+
+#: Fits that learn from the received values of a ``sensing`` preset.
+SENSING_FITS = ("dae", "ssr", "pid_piper", "kalman_noise")
+
+
+def check_fit_sensing(cfg: dict) -> str:
+    """The recipe's ``sensing`` preset, checked with the model and ``dae_history`` (ConfigError naming the value)."""
+    from ..sensing import PRESETS, check_sensing
+
+    sensing = cfg.get("sensing", "ideal")
+    if not isinstance(sensing, str) or sensing not in PRESETS:
+        raise ConfigError(f"config key 'sensing'={sensing!r} must be a sensing preset name; valid: {', '.join(PRESETS)}")
+    sensing = check_sensing(sensing)
+    if sensing != "ideal" and cfg["model"] not in SENSING_FITS:
+        raise ConfigError(f"config key 'sensing'={sensing!r} is not used by model={cfg['model']!r}; "
+                          f"only {', '.join(SENSING_FITS)} fit on sensed data")
+    if cfg.get("dae_history", "oracle") != "oracle" and cfg["model"] != "dae":
+        raise ConfigError(f"config key 'dae_history'={cfg['dae_history']!r} is only used by model='dae', "
+                          f"got model={cfg['model']!r}")
+    return sensing
 
 
 def run_fit(recipe: Recipe, quiet: bool = False) -> int:
@@ -77,6 +110,7 @@ def run_fit(recipe: Recipe, quiet: bool = False) -> int:
     if recipe.stage != "dae":
         raise ValueError(f"run_fit needs a stage: dae recipe, got stage {recipe.stage!r}")
     cfg = recipe.config
+    sensing = check_fit_sensing(cfg)
     torch.set_num_threads(1)
     say = (lambda *a: None) if quiet else (lambda *a: print(*a, file=sys.stderr))
     logger = None
@@ -86,8 +120,8 @@ def run_fit(recipe: Recipe, quiet: bool = False) -> int:
         logger = TensorboardLogger(exp_name=cfg["name"] or cfg["model"], log_dir=cfg["tensorboard"])
 
     t0 = time.perf_counter()
-    train = collect_orca_data(cfg["samples"], seed=cfg["data_seed"])
-    val = collect_orca_data(cfg["val_samples"], seed=cfg["data_seed"] + 1)
+    train = collect_orca_data(cfg["samples"], seed=cfg["data_seed"], sensing=sensing)
+    val = collect_orca_data(cfg["val_samples"], seed=cfg["data_seed"] + 1, sensing=sensing)
     say(f"data: train {train.summary()}, val {val.summary()} in {time.perf_counter() - t0:.1f}s")
     t1 = time.perf_counter()
     model, report, summary = _fit(cfg, train, val, logger)
@@ -100,7 +134,8 @@ def run_fit(recipe: Recipe, quiet: bool = False) -> int:
                "git_commit": meta["git_commit"], "created": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
                "torch": torch.__version__,
                "data": {"train": train.summary(), "val": val.summary(), "obstacles": [1, 10],
-                        "scenario": "circle_crossing", "robot": "ORCA (invisible to obstacles)"},
+                        "scenario": "circle_crossing", "robot": "ORCA (invisible to obstacles)",
+                        **({"sensing": sensing} if sensing != "ideal" else {})},
                "seconds": {"data": t1 - t0, "fit": fit_s}, "summary": summary, "report": report}
     atomic_write_json(out.with_suffix(".json"), sidecar, indent=2)
     if logger is not None:
