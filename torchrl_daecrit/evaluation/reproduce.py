@@ -103,7 +103,8 @@ class ReproduceOptions:
             ``dae_crit_lstm.pt``, ``cadrl.pt``, ``dae_cadrl.pt``, ...); default
             the shipped ``checkpoints/``.
         defense_dir: folder of the defense weights (``dae.pt``, ``ssr.pt``,
-            ``pid_piper.pt``); default the shipped ``checkpoints/``.
+            ``pid_piper.pt``; the Kalman row loads ``kalman.pt`` when the folder has
+            one, else ``ssr.pt``); default the shipped ``checkpoints/``.
         dae_history: the DAE's history mode (``oracle`` as the paper, ``recursive``, ``received``).
         sensing: sensing preset of every row (docs/sensing.md; ``ideal``, the paper's exact observations).
         lookahead: the learned planners' lookahead mode (``received``, the deployable planner, or a
@@ -188,7 +189,10 @@ def _defense_row(opts: ReproduceOptions, defense: str) -> dict:
     row = _planner_row(opts, "crit_lstm", False)
     row["defense"] = defense
     if defense in SHIPPED_CHECKPOINTS:
-        row["defense_checkpoint"] = str(opts.defense_dir / SHIPPED_CHECKPOINTS[defense])
+        name = SHIPPED_CHECKPOINTS[defense]
+        if defense == "kalman" and (opts.defense_dir / "kalman.pt").is_file():
+            name = "kalman.pt"  # a fitted Kalman model: dynamics, Q, R (docs/sensing-defenses.md)
+        row["defense_checkpoint"] = str(opts.defense_dir / name)
     return row
 
 
@@ -307,7 +311,8 @@ def file_notes(rows: list[dict]) -> list[str]:
     notes = []
     for p in required_files(rows):
         sha = (file_sha256(p) or "")[:12]
-        what = (_trained_with(str(p)) if p.name not in ("dae.pt", "ssr.pt", "pid_piper.pt", "deployable.pt", "robust.pt")
+        what = (_trained_with(str(p)) if p.name not in ("dae.pt", "ssr.pt", "pid_piper.pt", "kalman.pt", "deployable.pt",
+                                                              "robust.pt")
                 else "defense weights")
         notes.append(f"`{p}` (sha256 {sha}): {what}")
     return notes
