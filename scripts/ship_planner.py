@@ -51,6 +51,8 @@ def main(argv: list[str] | None = None) -> int:
         "final_eval": m["final_eval"],
         "validation": m["validation"],
     }
+    if m.get("lookahead"):  # a PRIVILEGED training lookahead (docs/training.md)
+        side["lookahead"] = m["lookahead"]
     if args.note:
         side["note"] = args.note
     atomic_write_json(args.dest / f"{args.name}.json", side, indent=1)

@@ -31,6 +31,11 @@ def test_ships_weights_and_sidecar(tmp_path):
     side = json.loads((tmp_path / "ck" / "cadrl.json").read_text())
     assert side["command"] == "daecrit train recipes/cadrl_fast.yaml --out runs/cadrl_fast --quiet"
     assert side["final_eval"]["success"] == 0.986 and side["episodes"] == 5024 and side["note"] == "loaded"
+    assert "lookahead" not in side  # Algorithm 1's received lookahead: nothing to flag
+    metrics["lookahead"] = "simulator (PRIVILEGED: ...)"
+    (run / "metrics.json").write_text(json.dumps(metrics))
+    assert _run(run, "cadrl", "--dest", tmp_path / "ck2").returncode == 0
+    assert json.loads((tmp_path / "ck2" / "cadrl.json").read_text())["lookahead"].startswith("simulator (PRIVILEGED")
     shipped, _ = load_planner(tmp_path / "ck" / "cadrl.pt")
     for a, b in zip(net.state_dict().values(), shipped.state_dict().values()):
         assert torch.equal(a, b)
