@@ -177,6 +177,10 @@ def test_kalman_noise_fit_and_the_defense_loads_it(lidar, tmp_path):
     assert torch.equal(kf.R, DEFAULT_R * torch.eye(2, dtype=torch.float64))
     with pytest.raises(FileNotFoundError):
         KalmanDefense.from_checkpoint(tmp_path / "none.pt")
+    junk = tmp_path / "junk.pt"
+    junk.write_text("not a checkpoint")
+    with pytest.raises(ConfigError, match="junk.pt"):
+        make_defense("kalman", checkpoint=junk)
 
 
 def test_fit_stage_writes_a_sensed_kalman_file_and_reproduce_picks_it_up(tmp_path):

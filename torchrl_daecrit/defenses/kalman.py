@@ -99,15 +99,6 @@ class KalmanModel:
         return f"KalmanModel(Q={self.Q.tolist()}, R={self.R.tolist()})"
 
 
-def _schema_of(path: str | os.PathLike):
-    """The ``schema`` of a checkpoint file, or None when it cannot be read (the loader then says why)."""
-    try:
-        payload = torch.load(path, map_location="cpu", weights_only=True)
-    except Exception:  # missing, truncated, foreign: SSRModel.load raises the named error
-        return None
-    return payload.get("schema") if isinstance(payload, dict) else None
-
-
 class KalmanDefense(PositionDefense):
     """Always-on Kalman filter over the received positions.
 
@@ -155,9 +146,13 @@ class KalmanDefense(PositionDefense):
 
         Explicit ``Q=``/``R=`` keyword options override the file's values.
         """
-        if _schema_of(path) != KALMAN_SCHEMA:
-            return cls.from_ssr(path, **kwargs)
-        km = KalmanModel.load(path)
+        try:
+            km = KalmanModel.load(path)
+        except ConfigError as kalman_err:  # another schema (an SSR file), or unreadable
+            try:
+                return cls.from_ssr(path, **kwargs)
+            except ConfigError as ssr_err:
+                raise ConfigError(f"{ssr_err}; read as a Kalman file: {kalman_err}") from None
         kwargs.setdefault("Q", km.Q)
         kwargs.setdefault("R", km.R)
         return cls(km.dynamics, **kwargs)
