@@ -110,6 +110,10 @@ def test_bad_sensing_or_history_is_a_config_error_naming_it(tmp_path):
         check_fit_sensing({"sensing": "ideal", "model": "ssr", "dae_history": "sensed"})
     recipe.write_text("stage: dae\nmodel: ssr\nout: x.pt\n")
     assert load_config(str(recipe)).config["sensing"] == "ideal"
+    from torchrl_daecrit.sensing import PRESETS
+    from torchrl_daecrit.training.config import _FIT
+
+    assert _FIT.choices["sensing"] == tuple(PRESETS)  # the schema's list follows the presets
 
 
 # ----------------------------------------------------------------------------------------- the fits
