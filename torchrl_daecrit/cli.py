@@ -565,7 +565,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--quick", action="store_true", help="few sets and cases (minutes); the outputs state the sizes")
     p.add_argument("--out", required=True, help="output folder (per-cell results under OUT/cells/ are reused)")
     p.add_argument("--checkpoint-dir", default=None, help="folder of the planner weights (default: checkpoints/)")
-    p.add_argument("--defense-dir", default=None, help="folder of dae.pt, ssr.pt, pid_piper.pt (default: checkpoints/)")
+    p.add_argument("--defense-dir", default=None, help="folder of the defense weights dae.pt, ssr.pt, pid_piper.pt, deployable.pt, robust.pt and an optional kalman.pt (a fitted Kalman model, docs/sensing-defenses.md; default: checkpoints/)")
     p.add_argument("--dae-history", default="oracle", choices=DAE_HISTORIES,
                    help="DAE history mode: oracle (the paper), recursive, received")
     p.add_argument("--sensing", default="ideal", choices=SENSING, help=_SENSING_HELP + " (every row)")
