@@ -13,7 +13,8 @@ defense -> planner`` -- with two test-only transforms added to the ``Compose``:
 Everything runs through TorchRL's ``reset`` / ``step_and_maybe_reset`` (so partial
 resets of finished rows go through every transform's ``_reset``), and
 :func:`check_step` asserts the contract: valid action, finite planner values and
-rewards, finite defense outputs on real rows, robot state and truth untouched.
+rewards, finite defense outputs on real rows with a known track (NaN, absent, on the
+others: docs/defenses.md, "Unknown tracks"), robot state and truth untouched.
 """
 from __future__ import annotations
 
@@ -290,12 +291,18 @@ def check_step(td: TensorDictBase, record: dict[str, torch.Tensor], defense) -> 
     assert torch.isfinite(rs).all(), "ROBOT_STATE not finite"
     mask = td.get(K.OBS_MASK)
     pos = td.get(K.OBS_POS)
-    if K.DEFENSE_ACTIVE in td.keys():  # the defense's output on real rows is finite
-        assert torch.isfinite(pos[mask]).all(), "defense emitted a non-finite position on a real row"
+    known = td.get(defense.state_key("known")) & mask
+    if K.DEFENSE_ACTIVE in td.keys():  # the defense's output on real rows with a known track is finite
+        assert torch.isfinite(pos[known]).all(), "defense emitted a non-finite position on a known track"
+        # a real row with no known track (never validly measured) is absent: NaN, never a made-up position
+        unknown = mask & ~known
+        assert torch.isnan(pos[unknown]).all(), "defense emitted a position for a row with no known track"
+        assert td.get(K.DEFENSE_ACTIVE)[unknown].all(), "a row with no known track is not marked active"
+    tracked = known | ~mask  # the state of known tracks (and of padding rows) is finite
     for key in defense.state_keys:
         v = td.get(key)
         if v.is_floating_point():
-            assert torch.isfinite(v).all(), f"defense state {key!r} is not finite"
+            assert torch.isfinite(v[tracked]).all(), f"defense state {key!r} is not finite"
 
 
 def check_action(td: TensorDictBase, action_mode: str, num_actions: int) -> None:

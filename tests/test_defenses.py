@@ -236,13 +236,19 @@ def test_non_finite_received_positions_give_finite_outputs(name, bad):
         frames.append(_obs_td(p, vel, t, mask, **truth))
     defense = DEFENSES[name]()
     for t, out in enumerate(_feed(defense, frames)):
-        est = out[K.OBS_POS][mask]
-        assert torch.isfinite(est).all(), (t, est)
+        known = out[defense.state_key("known")]
+        # obstacle 0 is invalid at reset: no known track (NaN, absent) until its valid value at t = 1
+        assert known[0].tolist() == [t != 0, True, False], t
+        tracked = known | ~mask  # the known tracks, and the padding row (never written)
+        est = out[K.OBS_POS]
+        assert torch.isfinite(est[tracked]).all(), (t, est)
+        if t == 0:
+            assert torch.isnan(est[0, 0]).all() and torch.isnan(out[defense.state_key("prev_est")][0, 0]).all()
         if t in (0, 3, 4, 6):
             assert out[K.DEFENSE_ACTIVE][0, 0], t
         for key in defense.state_keys:
             v = out[key]
-            assert not v.is_floating_point() or torch.isfinite(v).all(), key
+            assert not v.is_floating_point() or torch.isfinite(v[tracked]).all(), key
 
 
 @settings(max_examples=30, deadline=None)
@@ -256,8 +262,13 @@ def test_property_outputs_finite_for_any_mix_of_bad_inputs(name, values):
     frames = [_obs_td(vals[t].unsqueeze(0), torch.ones(1, 1, 2), t,
                       **{K.TRUE_PREV_POS: torch.zeros(1, 1, 2), K.TRUE_PREV_VEL: torch.ones(1, 1, 2)})
               for t in range(6)]
-    for out in _feed(defense, frames):
-        assert torch.isfinite(out[K.OBS_POS]).all()
+    valid = (torch.isfinite(vals) & (vals.abs() <= 1e6)).all(-1).reshape(6)
+    for t, out in enumerate(_feed(defense, frames)):
+        # finite from the first valid value on; before it the track is unknown: NaN (absent), never zeros
+        if valid[: t + 1].any():
+            assert torch.isfinite(out[K.OBS_POS]).all()
+        else:
+            assert torch.isnan(out[K.OBS_POS]).all() and out[K.DEFENSE_ACTIVE].all()
 
 
 # --------------------------------------------------------------------------- Kalman

@@ -231,7 +231,8 @@ def test_non_finite_inputs_give_finite_outputs_and_last_finite_velocity(bad):
 def test_first_valid_observation_anchors_the_track():
     frames, truth = _track([1.0, 1.0], [0.2, 0.0], 5, offsets=lambda t: torch.tensor([math.nan if t < 2 else 0.0, 0.0]))
     out = _feed(_defense(), frames)
-    assert out[1][K.DEFENSE_ACTIVE][0, 0] and torch.isfinite(out[1][K.OBS_POS]).all()
+    for t in (0, 1):  # never validly seen: no known track, so absent (NaN), not dead-reckoned from (0, 0)
+        assert out[t][K.DEFENSE_ACTIVE][0, 0] and torch.isnan(out[t][K.OBS_POS]).all()
     for t in (2, 3, 4):
         torch.testing.assert_close(out[t][K.OBS_POS][0, 0], truth[t], atol=1e-6, rtol=0)
 
@@ -242,8 +243,12 @@ def test_first_valid_observation_anchors_the_track():
 def test_property_outputs_finite_for_any_mix_of_bad_positions_and_velocities(values):
     vals = torch.tensor(values, dtype=torch.float32).reshape(6, 2, 1, 2)
     frames = [_obs(vals[t, 0].unsqueeze(0), vals[t, 1].unsqueeze(0), t) for t in range(6)]
-    for o in _feed(_defense(), frames):
-        assert torch.isfinite(o[K.OBS_POS]).all()
+    valid = (torch.isfinite(vals[:, 0]) & (vals[:, 0].abs() <= 1e6)).all(-1).reshape(6)
+    for t, o in enumerate(_feed(_defense(), frames)):
+        if valid[: t + 1].any():  # finite from the first valid position on (a known track)
+            assert torch.isfinite(o[K.OBS_POS]).all()
+        else:  # before it no track is known: absent (NaN), docs/defenses.md "Unknown tracks"
+            assert torch.isnan(o[K.OBS_POS]).all()
 
 
 def test_never_reads_true_keys():

@@ -2,7 +2,7 @@
 
 Every input runs the whole stack through TorchRL's ``reset`` / ``step_and_maybe_reset``
 (``tests/fuzz_stack.py``) and asserts: no exception, every action valid, every
-planner value, reward and defense output finite, ``ROBOT_STATE`` and the
+planner value, reward and defense output of a known track finite, ``ROBOT_STATE`` and the
 ``TRUE_*`` keys unchanged by the transforms. The number of inputs tried is
 printed at the end of the module (and written to ``$DAECRIT_FUZZ_REPORT`` when
 set); ``docs/reliability.md`` reports it.
@@ -172,10 +172,16 @@ def test_check_catches_nan_values_and_bad_actions():
     td.set(K.ACTION, torch.full_like(td.get(K.ACTION), base.num_actions))
     with pytest.raises(AssertionError, match="out of range"):
         check_action(td, mode, base.num_actions)
+    mask = td.get(K.OBS_MASK)
     bad = td.get(K.OBS_POS).clone()
-    bad[td.get(K.OBS_MASK)] = float("inf")
+    bad[mask] = float("inf")
     td.set(K.OBS_POS, bad)
+    td.set(defense.state_key("known"), mask.clone())  # inf on known tracks
     with pytest.raises(AssertionError, match="non-finite position"):
+        check_step(td, snap.records[-1], defense)
+    td.set(K.OBS_POS, torch.where(mask.unsqueeze(-1), 0.0, bad))  # a phantom at the origin for unknown rows
+    td.set(defense.state_key("known"), torch.zeros_like(mask))
+    with pytest.raises(AssertionError, match="no known track"):
         check_step(td, snap.records[-1], defense)
 
 
@@ -187,5 +193,7 @@ def test_hostile_values_reach_the_defense_input():
     td = env.reset()
     mask = td.get(K.OBS_MASK)
     assert torch.isnan(td.get(K.RECEIVED_POS)[mask]).all()
-    assert torch.isfinite(td.get(K.OBS_POS)[mask]).all()
+    # never validly measured: no known track, so the rows are absent (NaN, active), not a phantom at zero
+    assert not td.get(defense.state_key("known")).any()
+    assert torch.isnan(td.get(K.OBS_POS)[mask]).all() and td.get(K.DEFENSE_ACTIVE)[mask].all()
     assert hostile.hits == int(mask.sum())

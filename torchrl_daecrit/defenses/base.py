@@ -19,14 +19,25 @@ observation (reset and step) it
 
 Leading dims are generic: ``[B]`` (single robot) or ``[B, K]`` (each robot keeps
 its own view and state). Non-finite or huge received positions (``|p| >
-max_abs``) are treated as missing measurements: the defense falls back to its
-prediction and never emits NaN/inf.
+max_abs``) are treated as missing measurements: for a known track the defense
+falls back to its prediction and never emits NaN/inf.
 
 At reset (``t = 0``) there is no history: every defense passes the received
 positions through and initialises its state from them (the protocols attack from
 the second step on). Swapping a stateful defense mid-episode needs a reset; a
 defense that finds no state keys at a step initialises itself from the current
 observation.
+
+**Unknown tracks** (docs/defenses.md, "Unknown tracks"). The base class keeps a
+per-entry ``known`` state: at reset an entry is known iff it is real and valid.
+An entry with no known track (missing at reset: a sensing dropout or range
+limit, docs/sensing.md, or a NaN/inf/huge first value) has no position to
+predict from; it is output as NaN in ``OBS_POS`` (absent, as the planners'
+feature pipeline treats a non-finite row), never as a made-up position such as
+the origin, is marked in ``DEFENSE_ACTIVE`` and keeps NaN in ``prev_est``. Its
+first valid measurement (re)acquires it: the output is that measurement (as at a
+clean reset) and the subclass state of that entry is rebuilt with
+``init_state(inp, est)``. A known track never becomes unknown.
 """
 from __future__ import annotations
 
@@ -133,7 +144,7 @@ class PositionDefense(Transform):
         return {}
 
     def _all_state_tail(self) -> dict[str, tuple[tuple[int, ...], torch.dtype | None]]:
-        return {"prev_est": ((2,), None), "prev_vel": ((2,), None), **self.state_shapes()}
+        return {"prev_est": ((2,), None), "prev_vel": ((2,), None), "known": ((), torch.bool), **self.state_shapes()}
 
     def state_specs(self, pos_spec) -> dict:
         """Specs of every state key (key -> spec) for an ``OBS_POS`` spec ``[*b, N, 2]``."""
@@ -159,7 +170,12 @@ class PositionDefense(Transform):
         return [self.state_key(n) for n in self._all_state_tail()]
 
     def init_state(self, inp: DefenseInput, est: torch.Tensor) -> dict[str, torch.Tensor]:
-        """Subclass state at reset, given the (pass-through) estimate ``est``."""
+        """Subclass state at reset, given the (pass-through) estimate ``est``.
+
+        Also called at a step to (re)acquire the entries that had no known track and now have a
+        valid measurement; only those entries of its result are used. At reset ``est`` is NaN on
+        the real entries without a valid measurement (unknown tracks, module docstring).
+        """
         return {}
 
     def advance_state(
@@ -197,17 +213,37 @@ class PositionDefense(Transform):
     def _defend(self, td: TensorDictBase, state: dict[str, torch.Tensor] | None) -> TensorDictBase:
         inp = self._input(td)
         mask3 = inp.mask.unsqueeze(-1)
+        nan = torch.full_like(inp.pos, math.nan)
         if state is None:
-            est = inp.pos
+            known = inp.valid.clone()
+            # an unknown real entry has no position (NaN); padding rows keep today's zeros
+            est = torch.where((inp.mask & ~known).unsqueeze(-1), nan, inp.pos)
             active = inp.mask & ~inp.valid
             new_state = self.init_state(inp, est)
         else:
+            was_known = (state["known"].to(torch.bool) & inp.mask
+                         & torch.isfinite(state["prev_est"]).all(-1))
             est, active, new_state = self.advance_state(inp, state)
+            # A known track coasts on prev + dt * v where the defense gives no finite estimate; if even
+            # that is not finite (prev_est is finite for a known track, so only an overflow), it holds
+            # its last estimate: never zeros (a phantom at the origin), never unknown.
             fallback = state["prev_est"] + self.dt * state["prev_vel"]
-            fallback = torch.where(torch.isfinite(fallback), fallback, torch.zeros_like(fallback))
+            fallback = torch.where(torch.isfinite(fallback), fallback, state["prev_est"])
             bad = ~torch.isfinite(est).all(-1)
             est = torch.where(bad.unsqueeze(-1), fallback, est)
             active = active | bad
+            # (Re)acquisition: an unknown entry with a valid measurement starts as at a clean reset.
+            acquire = ~was_known & inp.valid
+            if bool(acquire.any()):
+                fresh = self.init_state(inp, inp.pos)
+                for name, value in fresh.items():
+                    pick = acquire.reshape(*acquire.shape, *([1] * (value.dim() - acquire.dim())))
+                    new_state[name] = torch.where(pick, value, new_state[name])
+                est = torch.where(acquire.unsqueeze(-1), inp.pos, est)
+                active = active & ~acquire
+            known = was_known | acquire
+            est = torch.where((inp.mask & ~known).unsqueeze(-1), nan, est)
+            active = active | (inp.mask & ~known)
         active = active & inp.mask
         out = torch.where(mask3, est.to(inp.received.dtype), inp.received)
         td.set(keys.RECEIVED_POS, inp.received.clone())
@@ -215,6 +251,7 @@ class PositionDefense(Transform):
         td.set(keys.DEFENSE_ACTIVE, active)
         new_state["prev_est"] = torch.where(mask3, est, torch.zeros_like(est)).to(inp.received.dtype)
         new_state["prev_vel"] = inp.vel
+        new_state["known"] = known & inp.mask
         for name in self._all_state_tail():
             td.set(self.state_key(name), new_state[name])
         return td
@@ -253,7 +290,8 @@ class NoDefense(PositionDefense):
     """The identity defense: received positions pass through unchanged.
 
     It still writes the bookkeeping keys, and only non-finite or huge received
-    positions are replaced (by ``prev + dt * v``), so a planner never sees NaN.
+    positions are replaced (by ``prev + dt * v``), so a planner never sees NaN
+    for a known track (an unknown one is NaN, absent: module docstring).
     """
 
     default_prefix = "nodef"
