@@ -13,7 +13,7 @@ from torchrl.envs import EnvBase
 
 from torchrl_daecrit import keys as K
 
-__all__ = ["LinearMockCrowd"]
+__all__ = ["LinearMockCrowd", "feed_frames"]
 
 
 class LinearMockCrowd(EnvBase):
@@ -109,3 +109,14 @@ class LinearMockCrowd(EnvBase):
         out = self._obs()
         out.set(K.REWARD, torch.full((*self.b, 1), self.reward))
         return out
+
+
+def feed_frames(defense, frames: list) -> list:
+    """Run ``defense`` over observation frames offline: reset on the first, steps after; the outputs."""
+    out, state = [], None
+    for i, td in enumerate(frames):
+        td = td.clone()
+        res = defense._reset(td.empty(), td) if i == 0 else defense._step(state, td)
+        out.append(res.clone())
+        state = res
+    return out

@@ -15,6 +15,7 @@ import torch
 from tensordict import TensorDict
 from torchrl.envs import Compose, TransformedEnv
 
+from mocks import feed_frames
 from torchrl_daecrit import keys as K
 from torchrl_daecrit.defenses import (
     DAE,
@@ -82,14 +83,7 @@ def _frame(t: int, missing=(), bad=math.nan) -> TensorDict:
     }, batch_size=[1])
 
 
-def _feed(defense, frames):
-    out, state = [], None
-    for i, td in enumerate(frames):
-        td = td.clone()
-        res = defense._reset(td.empty(), td) if i == 0 else defense._step(state, td)
-        out.append(res.clone())
-        state = res
-    return out
+_feed = feed_frames
 
 
 @pytest.mark.parametrize("bad", [math.nan, math.inf, 1e30])

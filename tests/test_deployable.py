@@ -11,7 +11,7 @@ from tensordict import TensorDict
 from torchrl.envs import Compose, TransformedEnv
 from torchrl.envs.utils import check_env_specs
 
-from mocks import LinearMockCrowd
+from mocks import LinearMockCrowd, feed_frames
 
 from torchrl_daecrit import keys as K
 from torchrl_daecrit.attacks import (
@@ -51,15 +51,7 @@ def _obs(pos, vel, t, mask=None, **extra) -> TensorDict:
                        K.STEP_COUNT: torch.full((*lead, 1), t, dtype=torch.int64), **extra}, batch_size=lead)
 
 
-def _feed(defense, frames):
-    """Reset on the first frame, steps after; returns the outputs."""
-    out, state = [], None
-    for i, td in enumerate(frames):
-        td = td.clone()
-        res = defense._reset(td.empty(), td) if i == 0 else defense._step(state, td)
-        out.append(res.clone())
-        state = res
-    return out
+_feed = feed_frames
 
 
 def _track(p0, v, steps, offsets=None):
