@@ -1,6 +1,8 @@
 """Teams of learned robots (the paper's Algorithm 2; docs/teams.md)."""
 from __future__ import annotations
 
+import json
+
 import numpy as np
 import torch
 
@@ -217,3 +219,34 @@ def test_robots_curriculum_runs_equal_shares_of_episodes_with_each_k(tmp_path, m
         load_recipe(TINY, ["env.robots=[]"])
     with pytest.raises(ConfigError, match="env.robots"):
         load_recipe(TINY, ["env.robots=[2, 0]"])
+
+
+# --------------------------------------------------------------- defense-fit data with learned robots
+def test_fit_data_with_learned_robots_holds_the_other_robots_motion(tmp_path):
+    from torchrl_daecrit.errors import ConfigError
+    from torchrl_daecrit.training.config import load_config
+    from torchrl_daecrit.training.fit_stage import run_fit
+    from torchrl_daecrit.training.orca_data import collect_orca_data
+
+    team = str(ROOT / "checkpoints" / "crit_lstm_team.pt")
+    # robots only: every sample is another robot's (p_{t-1}, v_{t-1}, p_t), p_t = p_{t-1} + dt v_t
+    data = collect_orca_data(60, seed=0, obstacles=(0, 0), robots=2, robot_planner=team, batch_size=2, chunk_steps=10)
+    assert len(data) >= 60 and data.trajectories == []
+    step = data.p - data.p_prev
+    assert float(step.norm(dim=-1).max()) > 0.05  # the robots move
+    # a learned robot changes its velocity between steps: the history's v_{t-1} misses some of p_t
+    assert float((step - 0.25 * data.v_prev).norm(dim=-1).max()) > 0.01
+    with pytest.raises(ConfigError, match="robot_planner"):
+        collect_orca_data(10, obstacles=(1, 2), robots=2)
+    with pytest.raises(ConfigError, match=r"obstacles=\(0, 0\)"):
+        collect_orca_data(10, obstacles=(0, 0))
+    base = ROOT / "recipes" / "dae_team.yaml"
+    with pytest.raises(ConfigError, match="'robot_planner'"):
+        load_config(base, ["model=pid_piper"])
+    with pytest.raises(ConfigError, match="'robots'=2 needs 'robot_planner'"):
+        load_config(base, ["robots=2", "robot_planner=null"])
+    recipe = load_config(base, ["samples=120", "val_samples=60", "seeds=1", "updates=3", f"out={tmp_path / 'd.pt'}",
+                                f"robot_planner={team}"])
+    assert run_fit(recipe, quiet=True) == 0
+    side = json.loads((tmp_path / "d.json").read_text())
+    assert side["data"]["obstacles"] == [1, 5] and "4 learned robot(s)" in side["data"]["robot"]

@@ -160,6 +160,12 @@ FIT_DEFAULTS: dict[str, Any] = {
     # the received values with true targets; ideal = exact data, the paper's fits
     "sensing": "ideal",
     "dae_history": "oracle",  # DAE history inputs: oracle (true p_{t-1}, v_{t-1}) | sensed (received)
+    # the data's episodes: obstacle range, and who drives the robots (docs/teams.md): robot_planner
+    # None = the ORCA robot (the paper); a planner checkpoint = `robots` learned robots running it,
+    # every robot's view giving samples (the other robots' motion is in the data)
+    "obstacles": [1, 10],
+    "robots": 1,
+    "robot_planner": None,
 }
 #: Models a fit recipe can name.
 FIT_MODELS = ("dae", "ssr", "pid_piper", "kalman_noise", "deployable", "robust")
@@ -182,11 +188,11 @@ _VALUE = _Schema(DEFAULTS, _RANGES, _CHOICES, {k: str for k in _NULLABLE}, froze
 _FIT = _Schema(
     FIT_DEFAULTS,
     ranges={"samples": (1, None), "val_samples": (1, None), "data_seed": (0, _MAX_SEED - 1), "seeds": (1, None),
-            "updates": (1, None)},
+            "updates": (1, None), "robots": (1, 16)},
     # sensing: the preset names of sensing.PRESETS (run_fit checks them with check_sensing too)
     choices={"stage": ("dae",), "model": FIT_MODELS, "sensing": ("ideal", "lidar", "radar", "broadcast"),
              "dae_history": ("oracle", "sensed")},
-    nullable={"name": str, "out": str, "seeds": int, "updates": int, "tensorboard": str},
+    nullable={"name": str, "out": str, "seeds": int, "updates": int, "tensorboard": str, "robot_planner": str},
 )
 
 
@@ -294,7 +300,16 @@ def _check_combination(cfg: dict) -> None:
 
 
 def _check_fit_combination(cfg: dict) -> None:
-    """Rules of a resolved fit config: a writable ``.pt`` output that is not some other file."""
+    """Rules of a resolved fit config: a writable ``.pt`` output that is not some other file; learned robots."""
+    if cfg["robots"] > 1 and cfg["robot_planner"] is None:
+        raise ConfigError(f"config key 'robots'={cfg['robots']} needs 'robot_planner' (a planner checkpoint that "
+                          "drives the learned robots); the ORCA robot is a single robot")
+    if cfg["robot_planner"] is not None and cfg["model"] in ("pid_piper", "deployable", "robust"):
+        raise ConfigError(f"config key 'robot_planner'={cfg['robot_planner']!r} is not used by model "
+                          f"{cfg['model']!r} (it fits on per-obstacle trajectories of ORCA-robot episodes); "
+                          "use it with dae, ssr or kalman_noise")
+    if cfg["robot_planner"] is not None and not Path(cfg["robot_planner"]).is_file():
+        raise FileNotFoundError(f"config key 'robot_planner'={cfg['robot_planner']!r}: no such planner checkpoint")
     if cfg["out"] is None:
         raise ConfigError("config key 'out' (the checkpoint path) is missing: set out: PATH.pt in the recipe "
                           "or the override out=PATH.pt")

@@ -120,8 +120,9 @@ def run_fit(recipe: Recipe, quiet: bool = False) -> int:
         logger = TensorboardLogger(exp_name=cfg["name"] or cfg["model"], log_dir=cfg["tensorboard"])
 
     t0 = time.perf_counter()
-    train = collect_orca_data(cfg["samples"], seed=cfg["data_seed"], sensing=sensing)
-    val = collect_orca_data(cfg["val_samples"], seed=cfg["data_seed"] + 1, sensing=sensing)
+    scene = {"obstacles": tuple(cfg["obstacles"]), "robots": cfg["robots"], "robot_planner": cfg["robot_planner"]}
+    train = collect_orca_data(cfg["samples"], seed=cfg["data_seed"], sensing=sensing, **scene)
+    val = collect_orca_data(cfg["val_samples"], seed=cfg["data_seed"] + 1, sensing=sensing, **scene)
     say(f"data: train {train.summary()}, val {val.summary()} in {time.perf_counter() - t0:.1f}s")
     t1 = time.perf_counter()
     model, report, summary = _fit(cfg, train, val, logger)
@@ -133,8 +134,11 @@ def run_fit(recipe: Recipe, quiet: bool = False) -> int:
     sidecar = {"checkpoint": out.name, "model": cfg["model"], "command": command, "config": cfg,
                "git_commit": meta["git_commit"], "created": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
                "torch": torch.__version__,
-               "data": {"train": train.summary(), "val": val.summary(), "obstacles": [1, 10],
-                        "scenario": "circle_crossing", "robot": "ORCA (invisible to obstacles)",
+               "data": {"train": train.summary(), "val": val.summary(), "obstacles": list(cfg["obstacles"]),
+                        "scenario": "circle_crossing",
+                        "robot": ("ORCA (invisible to obstacles)" if cfg["robot_planner"] is None else
+                                  f"{cfg['robots']} learned robot(s) running {cfg['robot_planner']} "
+                                  "(invisible to the ORCA obstacles); every robot's view gives samples"),
                         **({"sensing": sensing} if sensing != "ideal" else {})},
                "seconds": {"data": t1 - t0, "fit": fit_s}, "summary": summary, "report": report}
     atomic_write_json(out.with_suffix(".json"), sidecar, indent=2)

@@ -130,6 +130,8 @@ def collect_orca_data(
     chunk_steps: int = 100,
     robot_visible: bool = False,
     sensing: str = "ideal",
+    robots: int = 1,
+    robot_planner: str | None = None,
 ) -> OrcaData:
     """Runs ORCA episodes until at least ``samples`` obstacle samples are collected.
 
@@ -144,6 +146,14 @@ def collect_orca_data(
         sensing: a sensing preset name (docs/sensing.md). Not ``ideal``: the env
             runs with ``make_sensing(sensing, seed=data_sensing_seed(seed))`` and
             the received values are recorded too (NaN where missing).
+        robots: learned robots per episode (Algorithm 2, docs/teams.md). With K > 1
+            every robot's view gives samples, so the other robots' motion (abrupt
+            velocity changes between the 81 discrete actions, which ORCA agents do
+            not make) is in the data beside the ORCA obstacles'. Needs ``robot_planner``.
+        robot_planner: a planner checkpoint (``checkpoints/crit_lstm_team.pt``) whose
+            greedy one-step lookahead drives the robots instead of the ORCA robot.
+            The per-obstacle ``trajectories`` (PID-Piper's windows) are only
+            collected with the ORCA robot (``robot_planner`` None).
 
     Raises:
         ConfigError: an unknown sensing preset (the message names it).
@@ -158,9 +168,26 @@ def collect_orca_data(
     if not isinstance(sensing, str) or sensing not in PRESETS:
         raise ConfigError(f"sensing={sensing!r} must be a sensing preset name; valid: {', '.join(PRESETS)}")
     sensing = check_sensing(sensing)
-    env = CrowdNavEnv(batch_size=batch_size, obstacles=obstacles, seed=seed, action_mode="velocity",
-                      robot_visible=robot_visible)
-    policy = OrcaPolicy(dt=env.dt)
+    if isinstance(robots, bool) or not isinstance(robots, int) or not 1 <= robots <= 16:
+        raise ConfigError(f"robots={robots!r} must be an integer in [1, 16]")
+    if obstacles[1] == 0 and robots == 1:
+        raise ConfigError(f"obstacles={tuple(obstacles)} with one robot gives no samples (a robot's view holds the "
+                          "obstacles and the other robots)")
+    if robots > 1 and robot_planner is None:
+        raise ConfigError(f"robots={robots} learned robots need robot_planner (a planner checkpoint); "
+                          "the ORCA robot is a single robot")
+    if robot_planner is None:
+        env = CrowdNavEnv(batch_size=batch_size, obstacles=obstacles, seed=seed, action_mode="velocity",
+                          robot_visible=robot_visible)
+        policy = OrcaPolicy(dt=env.dt)
+    else:
+        from ..models.checkpoints import load_planner
+        from ..planning.lookahead import LookaheadPolicy
+
+        env = CrowdNavEnv(batch_size=batch_size, obstacles=obstacles, seed=seed, action_mode="discrete",
+                          robot_visible=robot_visible, **({"num_robots": robots} if robots > 1 else {}))
+        policy = LookaheadPolicy(load_planner(robot_planner)[0])
+    keep_trajectories = robot_planner is None
     transforms = make_sensing(sensing, seed=data_sensing_seed(seed))
     sensed = transforms is not None
     if sensed:
@@ -188,12 +215,14 @@ def collect_orca_data(
             cols["p_prev"].append(nxt.get(keys.TRUE_PREV_POS)[mask])
             cols["v_prev"].append(nxt.get(keys.TRUE_PREV_VEL)[mask])
             cols["p"].append(nxt.get(keys.TRUE_POS)[mask])
-            cols["episode"].append(ep.unsqueeze(-1).expand(mask.shape)[mask])
+            cols["episode"].append(ep.reshape(*ep.shape, *([1] * (mask.dim() - 2))).expand(mask.shape)[mask])
             if sensed:  # received at t-1 (the frame's root observation) and at t (its next observation)
                 cols["s_p_prev"].append(td.get(keys.OBS_POS)[mask])
                 cols["s_v_prev"].append(td.get(keys.OBS_VEL)[mask])
                 cols["s_p"].append(nxt.get(keys.OBS_POS)[mask])
             total += int(mask.sum())
+            if not keep_trajectories:
+                continue
             trajectories.extend(_trajectories(td, done))
             if sensed:
                 sensed_trajectories.extend(_trajectories(td, done, keys.OBS_POS, keys.OBS_VEL))
