@@ -605,8 +605,8 @@ def test_fit_recipe_overrides_and_unknown_keys(tmp_path):
         load_config(str(recipe), ["sedes=3"])
     with pytest.raises(ValueError, match="'seeds' must be an integer"):
         load_config(str(recipe), ["seeds=many"])
-    recipe.write_text("stage: dae\nmodel: kalman\nout: k.pt\n")
-    with pytest.raises(ValueError, match="'model'='kalman' is not allowed"):
+    recipe.write_text("stage: dae\nmodel: transformer\nout: k.pt\n")
+    with pytest.raises(ValueError, match="'model'='transformer' is not allowed"):
         load_config(str(recipe))
 
 

@@ -161,7 +161,7 @@ def test_pid_piper_windows_are_received_and_complete(radar):
     assert torch.equal(tgt, true[1:3, 0:2])
 
 
-def test_kalman_noise_fit_and_the_defense_loads_it(lidar, tmp_path):
+def test_kalman_fit_and_the_defense_loads_it(lidar, tmp_path):
     train, val = lidar
     km, report = fit_kalman(train, val)
     r = torch.tensor(report["R"]).diagonal()
@@ -194,7 +194,7 @@ def test_fit_stage_writes_a_sensed_kalman_file_and_reproduce_picks_it_up(tmp_pat
 
     out = tmp_path / "defs" / "kalman.pt"
     recipe = tmp_path / "k.yaml"
-    recipe.write_text("stage: dae\nmodel: kalman_noise\nsensing: lidar\nout: x.pt\n")
+    recipe.write_text("stage: dae\nmodel: kalman\nsensing: lidar\nout: x.pt\n")
     run_fit(load_config(str(recipe), [f"out={out}", "samples=200", "val_samples=100"]), quiet=True)
     side = json.loads(out.with_suffix(".json").read_text())
     assert side["data"]["sensing"] == "lidar" and side["data"]["train"]["sensing"] == "lidar"

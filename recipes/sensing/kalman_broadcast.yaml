@@ -3,6 +3,6 @@
 # samples. Load it with make_defense("kalman", checkpoint=...) or --defense-dir.
 stage: dae
 name: kalman_broadcast
-model: kalman_noise
+model: kalman
 sensing: broadcast
 out: out/sensing_defenses/broadcast/kalman.pt

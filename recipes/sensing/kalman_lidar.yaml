@@ -3,6 +3,6 @@
 # samples. Load it with make_defense("kalman", checkpoint=...) or --defense-dir.
 stage: dae
 name: kalman_lidar
-model: kalman_noise
+model: kalman
 sensing: lidar
 out: out/sensing_defenses/lidar/kalman.pt

@@ -3,6 +3,6 @@
 # samples. Load it with make_defense("kalman", checkpoint=...) or --defense-dir.
 stage: dae
 name: kalman_radar
-model: kalman_noise
+model: kalman
 sensing: radar
 out: out/sensing_defenses/radar/kalman.pt

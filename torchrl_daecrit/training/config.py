@@ -146,7 +146,7 @@ _NAME = re.compile(r"[A-Za-z0-9][A-Za-z0-9_.-]*")
 FIT_DEFAULTS: dict[str, Any] = {
     "stage": "dae",
     "name": None,  # run name (TensorBoard experiment); default: the model
-    "model": "dae",  # dae | ssr | pid_piper | kalman_noise | deployable | robust
+    "model": "dae",  # dae | ssr | pid_piper | kalman | deployable | robust
     "out": None,  # checkpoint path (required)
     "samples": 138_500,  # training samples (paper: 138,500)
     "val_samples": 20_000,
@@ -156,7 +156,7 @@ FIT_DEFAULTS: dict[str, Any] = {
     "activation": "leaky_relu",  # DAE hidden activation
     "standardise": True,  # DAE input standardisation
     "tensorboard": None,  # TensorBoard folder for the losses
-    # sensing preset of the fit data (docs/sensing-defenses.md): dae/ssr/pid_piper/kalman_noise learn from
+    # sensing preset of the fit data (docs/sensing-defenses.md): dae/ssr/pid_piper/kalman learn from
     # the received values with true targets; ideal = exact data, the paper's fits
     "sensing": "ideal",
     "dae_history": "oracle",  # DAE history inputs: oracle (true p_{t-1}, v_{t-1}) | sensed (received)
@@ -168,7 +168,7 @@ FIT_DEFAULTS: dict[str, Any] = {
     "robot_planner": None,
 }
 #: Models a fit recipe can name.
-FIT_MODELS = ("dae", "ssr", "pid_piper", "kalman_noise", "deployable", "robust")
+FIT_MODELS = ("dae", "ssr", "pid_piper", "kalman", "deployable", "robust")
 #: ``stage:`` values of a recipe: value training (also: no ``stage`` key) and the defense fits.
 STAGES = ("value", "dae")
 
@@ -307,7 +307,7 @@ def _check_fit_combination(cfg: dict) -> None:
     if cfg["robot_planner"] is not None and cfg["model"] in ("pid_piper", "deployable", "robust"):
         raise ConfigError(f"config key 'robot_planner'={cfg['robot_planner']!r} is not used by model "
                           f"{cfg['model']!r} (it fits on per-obstacle trajectories of ORCA-robot episodes); "
-                          "use it with dae, ssr or kalman_noise")
+                          "use it with dae, ssr or kalman")
     if cfg["robot_planner"] is not None and not Path(cfg["robot_planner"]).is_file():
         raise FileNotFoundError(f"config key 'robot_planner'={cfg['robot_planner']!r}: no such planner checkpoint")
     if cfg["out"] is None:

@@ -9,7 +9,7 @@ and writes the checkpoint ``out`` with a ``.json`` sidecar next to it (the
 command, the config, the commit, data summaries, timings and the fit report).
 The recipe keys are :data:`~.config.FIT_DEFAULTS`, validated by
 :func:`~.config.load_config`. ``sensing`` (a preset name, docs/sensing-defenses.md)
-applies to the dae, ssr, pid_piper and kalman_noise fits: they learn from the received
+applies to the dae, ssr, pid_piper and kalman fits: they learn from the received
 values with true targets; ``dae_history`` (``oracle`` | ``sensed``) picks the DAE's
 history inputs.
 """
@@ -73,7 +73,7 @@ def _fit(cfg: dict, train, val, logger) -> tuple[object, dict, dict]:
 
         model, report = fit_robust(train, val)
         return model, report, report["summary"]
-    if cfg["model"] == "kalman_noise":  # the Kalman filter's dynamics and Q, R (a KalmanModel file)
+    if cfg["model"] == "kalman":  # the Kalman filter's dynamics and Q, R (a KalmanModel file)
         from .fit_kalman import fit_kalman
 
         model, report = fit_kalman(train, val)
@@ -85,7 +85,7 @@ def _fit(cfg: dict, train, val, logger) -> tuple[object, dict, dict]:
 
 
 #: Fits that learn from the received values of a ``sensing`` preset.
-SENSING_FITS = ("dae", "ssr", "pid_piper", "kalman_noise")
+SENSING_FITS = ("dae", "ssr", "pid_piper", "kalman")
 
 
 def check_fit_sensing(cfg: dict) -> str:
