@@ -91,7 +91,6 @@ def test_sensed_samples_are_aligned_with_the_truth_and_missing_stays_nan(lidar, 
 
 def test_bad_sensing_or_history_is_a_config_error_naming_it(tmp_path):
     from torchrl_daecrit.training.config import load_config
-    from torchrl_daecrit.training.fit_stage import check_fit_sensing
 
     with pytest.raises(ConfigError, match="'sonar'"):
         collect_orca_data(10, sensing="sonar")
@@ -104,10 +103,12 @@ def test_bad_sensing_or_history_is_a_config_error_naming_it(tmp_path):
         load_config(str(recipe))
     with pytest.raises(ConfigError, match="history='recursive'"):
         DAEFitConfig(history="recursive")
+    recipe.write_text("stage: dae\nmodel: robust\nout: x.pt\nsensing: lidar\n")
     with pytest.raises(ConfigError, match="model='robust'"):
-        check_fit_sensing({"sensing": "lidar", "model": "robust", "dae_history": "oracle"})
+        load_config(str(recipe))
+    recipe.write_text("stage: dae\nmodel: ssr\nout: x.pt\ndae_history: sensed\n")
     with pytest.raises(ConfigError, match="'dae_history'='sensed' is only used by model='dae'"):
-        check_fit_sensing({"sensing": "ideal", "model": "ssr", "dae_history": "sensed"})
+        load_config(str(recipe))
     recipe.write_text("stage: dae\nmodel: ssr\nout: x.pt\n")
     assert load_config(str(recipe)).config["sensing"] == "ideal"
     from torchrl_daecrit.sensing import PRESETS

@@ -34,7 +34,7 @@ import yaml
 
 from ..errors import ConfigError
 
-__all__ = ["DEFAULTS", "FIT_DEFAULTS", "FIT_MODELS", "NETS", "STAGES", "Recipe", "apply_overrides", "load_config",
+__all__ = ["DEFAULTS", "FIT_DEFAULTS", "FIT_MODELS", "SENSING_FITS", "NETS", "STAGES", "Recipe", "apply_overrides", "load_config",
            "load_recipe", "read_recipe", "validate_config", "validate_fit_config"]
 
 NETS = ("crit_lstm", "lstm_rl", "sarl", "cadrl")
@@ -169,6 +169,8 @@ FIT_DEFAULTS: dict[str, Any] = {
 }
 #: Models a fit recipe can name.
 FIT_MODELS = ("dae", "ssr", "pid_piper", "kalman", "deployable", "robust")
+#: Fits that learn from the received values of a ``sensing`` preset (docs/sensing-defenses.md).
+SENSING_FITS = ("dae", "ssr", "pid_piper", "kalman")
 #: ``stage:`` values of a recipe: value training (also: no ``stage`` key) and the defense fits.
 STAGES = ("value", "dae")
 
@@ -300,7 +302,13 @@ def _check_combination(cfg: dict) -> None:
 
 
 def _check_fit_combination(cfg: dict) -> None:
-    """Rules of a resolved fit config: a writable ``.pt`` output that is not some other file; learned robots."""
+    """Rules of a resolved fit config: a writable ``.pt`` output that is not some other file; the data keys."""
+    if cfg["sensing"] != "ideal" and cfg["model"] not in SENSING_FITS:
+        raise ConfigError(f"config key 'sensing'={cfg['sensing']!r} is not used by model={cfg['model']!r}; "
+                          f"only {', '.join(SENSING_FITS)} fit on sensed data")
+    if cfg["dae_history"] != "oracle" and cfg["model"] != "dae":
+        raise ConfigError(f"config key 'dae_history'={cfg['dae_history']!r} is only used by model='dae', "
+                          f"got model={cfg['model']!r}")
     if cfg["robots"] > 1 and cfg["robot_planner"] is None:
         raise ConfigError(f"config key 'robots'={cfg['robots']} needs 'robot_planner' (a planner checkpoint that "
                           "drives the learned robots); the ORCA robot is a single robot")

@@ -24,13 +24,12 @@ from pathlib import Path
 import torch
 
 from ..checkpoint_io import atomic_write_json
-from ..errors import ConfigError
 from ..provenance import git_commit
 from .config import Recipe
 from .fit_common import strip_logs
 from .orca_data import collect_orca_data
 
-__all__ = ["SENSING_FITS", "check_fit_sensing", "run_fit", "fit_command"]
+__all__ = ["run_fit", "fit_command"]
 
 
 def fit_command(recipe: Recipe) -> str:
@@ -84,33 +83,12 @@ def _fit(cfg: dict, train, val, logger) -> tuple[object, dict, dict]:
     return model, report, {"val": report["val"], "A": report["A"], "B": report["B"], "c": report["c"]}
 
 
-#: Fits that learn from the received values of a ``sensing`` preset.
-SENSING_FITS = ("dae", "ssr", "pid_piper", "kalman")
-
-
-def check_fit_sensing(cfg: dict) -> str:
-    """The recipe's ``sensing`` preset, checked with the model and ``dae_history`` (ConfigError naming the value)."""
-    from ..sensing import PRESETS, check_sensing
-
-    sensing = cfg.get("sensing", "ideal")
-    if not isinstance(sensing, str) or sensing not in PRESETS:
-        raise ConfigError(f"config key 'sensing'={sensing!r} must be a sensing preset name; valid: {', '.join(PRESETS)}")
-    sensing = check_sensing(sensing)
-    if sensing != "ideal" and cfg["model"] not in SENSING_FITS:
-        raise ConfigError(f"config key 'sensing'={sensing!r} is not used by model={cfg['model']!r}; "
-                          f"only {', '.join(SENSING_FITS)} fit on sensed data")
-    if cfg.get("dae_history", "oracle") != "oracle" and cfg["model"] != "dae":
-        raise ConfigError(f"config key 'dae_history'={cfg['dae_history']!r} is only used by model='dae', "
-                          f"got model={cfg['model']!r}")
-    return sensing
-
-
 def run_fit(recipe: Recipe, quiet: bool = False) -> int:
     """Fit ``recipe`` (a ``stage: dae`` :class:`~.config.Recipe`); write the checkpoint and sidecar; returns 0."""
     if recipe.stage != "dae":
         raise ValueError(f"run_fit needs a stage: dae recipe, got stage {recipe.stage!r}")
-    cfg = recipe.config
-    sensing = check_fit_sensing(cfg)
+    cfg = recipe.config  # validated by load_config (the data keys' rules: config._check_fit_combination)
+    sensing = cfg["sensing"]
     torch.set_num_threads(1)
     say = (lambda *a: None) if quiet else (lambda *a: print(*a, file=sys.stderr))
     logger = None
