@@ -64,8 +64,12 @@ class DAEFitConfig:
     history: str = "oracle"  # "oracle" (true p_{t-1}, v_{t-1}) | "sensed" (received ones)
 
     def __post_init__(self):
-        if self.history not in DAE_FIT_HISTORIES:
-            raise ConfigError(f"DAE fit history={self.history!r} is not allowed; valid: {', '.join(DAE_FIT_HISTORIES)}")
+        _check_history(self.history)
+
+
+def _check_history(history: str) -> None:
+    if history not in DAE_FIT_HISTORIES:
+        raise ConfigError(f"DAE fit history={history!r} is not allowed; valid: {', '.join(DAE_FIT_HISTORIES)}")
 
 
 def dae_fit_inputs(data: OrcaData, history: str = "oracle") -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
@@ -76,8 +80,7 @@ def dae_fit_inputs(data: OrcaData, history: str = "oracle") -> tuple[torch.Tenso
     (:meth:`OrcaData.sensed_ok`); for exact data nothing is dropped and the
     inputs are the truth.
     """
-    if history not in DAE_FIT_HISTORIES:
-        raise ConfigError(f"DAE fit history={history!r} is not allowed; valid: {', '.join(DAE_FIT_HISTORIES)}")
+    _check_history(history)
     need = ("p",) if history == "oracle" else ("p_prev", "v_prev", "p")
     ok = data.sensed_ok(*need)
     z = data.z[ok]
