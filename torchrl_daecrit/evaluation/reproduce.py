@@ -88,6 +88,10 @@ TEAM_TRAINED = (("none", "Crit-LSTM (team)"), ("dae", "Crit-LSTM (team) + DAE"),
                 ("deployable", "Crit-LSTM (team) + deployable"))
 
 
+#: A defense folder's optional fitted Kalman model (``--defense-dir``), used instead of ``ssr.pt``.
+FITTED_KALMAN = "kalman.pt"
+
+
 class MissingCheckpoints(FileNotFoundError):
     """Weight files an experiment needs do not exist (the message names them)."""
 
@@ -190,8 +194,8 @@ def _defense_row(opts: ReproduceOptions, defense: str) -> dict:
     row["defense"] = defense
     if defense in SHIPPED_CHECKPOINTS:
         name = SHIPPED_CHECKPOINTS[defense]
-        if defense == "kalman" and (opts.defense_dir / "kalman.pt").is_file():
-            name = "kalman.pt"  # a fitted Kalman model: dynamics, Q, R (docs/sensing-defenses.md)
+        if defense == "kalman" and (opts.defense_dir / FITTED_KALMAN).is_file():
+            name = FITTED_KALMAN  # a fitted Kalman model: dynamics, Q, R (docs/sensing-defenses.md)
         row["defense_checkpoint"] = str(opts.defense_dir / name)
     return row
 
@@ -308,12 +312,13 @@ def _trained_with(path: str) -> str:
 
 
 def file_notes(rows: list[dict]) -> list[str]:
+    from ..defenses.registry import SHIPPED_CHECKPOINTS
+
+    defense_files = {*SHIPPED_CHECKPOINTS.values(), FITTED_KALMAN}  # defense weights, not planners
     notes = []
     for p in required_files(rows):
         sha = (file_sha256(p) or "")[:12]
-        what = (_trained_with(str(p)) if p.name not in ("dae.pt", "ssr.pt", "pid_piper.pt", "kalman.pt", "deployable.pt",
-                                                              "robust.pt")
-                else "defense weights")
+        what = "defense weights" if p.name in defense_files else _trained_with(str(p))
         notes.append(f"`{p}` (sha256 {sha}): {what}")
     return notes
 
