@@ -68,13 +68,13 @@ def make_training_env(cfg: dict, batch: int, action_mode: str, seed: int, robots
     """
     e = cfg["env"]
     k = robots_of(cfg) if robots is None else robots
-    robots = {"num_robots": k} if k > 1 else {}  # K robots per episode (docs/teams.md)
+    kw = {"num_robots": k} if k > 1 else {}  # K robots per episode (docs/teams.md)
     if isinstance(e.get("robots"), list):  # a curriculum: the same N = K - 1 + n_max rows for every K (one replay memory)
-        robots["n_max"] = e["obstacles"][1] + max(e["robots"]) - k
+        kw["n_max"] = e["obstacles"][1] + max(e["robots"]) - k
     if lookahead_of(cfg) in NEXT_STATE_MODES:  # a PRIVILEGED lookahead reads the simulator's next state
-        robots["expose_next_state"] = True
+        kw["expose_next_state"] = True
     base = CrowdNavEnv(batch_size=batch, obstacles=tuple(e["obstacles"]), scenario=e["scenario"],
-                       robot_visible=e["robot_visible"], action_mode=action_mode, seed=seed, **robots)
+                       robot_visible=e["robot_visible"], action_mode=action_mode, seed=seed, **kw)
     return make_stack(base, **stack_kwargs(cfg, seed))
 
 
