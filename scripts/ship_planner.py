@@ -53,6 +53,8 @@ def main(argv: list[str] | None = None) -> int:
     }
     if m.get("lookahead"):  # a PRIVILEGED training lookahead (docs/training.md)
         side["lookahead"] = m["lookahead"]
+    if m.get("sensing"):  # the training env's sensing noise (docs/sensing.md)
+        side["sensing"] = m["sensing"]
     if args.note:
         side["note"] = args.note
     atomic_write_json(args.dest / f"{args.name}.json", side, indent=1)

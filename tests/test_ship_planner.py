@@ -36,6 +36,11 @@ def test_ships_weights_and_sidecar(tmp_path):
     (run / "metrics.json").write_text(json.dumps(metrics))
     assert _run(run, "cadrl", "--dest", tmp_path / "ck2").returncode == 0
     assert json.loads((tmp_path / "ck2" / "cadrl.json").read_text())["lookahead"].startswith("simulator (PRIVILEGED")
+    assert "sensing" not in side  # exact observations: nothing to record
+    metrics["sensing"] = ["ideal", "lidar"]
+    (run / "metrics.json").write_text(json.dumps(metrics))
+    assert _run(run, "cadrl", "--dest", tmp_path / "ck3").returncode == 0
+    assert json.loads((tmp_path / "ck3" / "cadrl.json").read_text())["sensing"] == ["ideal", "lidar"]
     shipped, _ = load_planner(tmp_path / "ck" / "cadrl.pt")
     for a, b in zip(net.state_dict().values(), shipped.state_dict().values()):
         assert torch.equal(a, b)

@@ -42,7 +42,7 @@ SCENARIOS = ("circle_crossing", "square_crossing")
 #: envs.scenarios.CASE_MODES
 CASE_MODES = ("ours", "crowdnav")
 #: evaluation.reproduce.EXPERIMENTS, plus "all"
-EXPERIMENTS = ("table1", "table2", "table3", "table4", "fig6", "fig7", "teams", "all")
+EXPERIMENTS = ("table1", "table2", "table3", "table4", "fig6", "fig7", "teams", "sensing", "all")
 #: evaluation.executors.EXECUTORS
 EXECUTORS = ("local", "processes", "ray")
 #: planning.lookahead.LOOKAHEAD_MODES (docs/planner.md "Lookahead modes")

@@ -23,6 +23,11 @@ Protocols (paper sizes; ``quick`` uses :data:`QUICK_SIZES`):
 * Teams (not in the paper; Algorithm 2, docs/teams.md): K in {1, 2, 3, 4, 6} learned robots
   among 0..5 ORCA obstacles, clean and under Table I's attack on every view, no defense / DAE /
   deployable defense; team and per-robot success, and a plot against K.
+* Sensing (not in the paper; docs/sensing.md, docs/robust-estimator.md): Table I's protocol under
+  each sensing preset (ideal, lidar, radar, broadcast), clean and under Biased(2): the shipped
+  Crit-LSTM, the noise-trained Crit-LSTM, each alone and behind the robust tracker, and the
+  DAE-Crit-LSTM with the oracle history (PRIVILEGED); success against the preset's position noise
+  as a plot.
 * Fig. 6: Table I's attacked rows, per test set. Fig. 7: the fixed four-obstacle
   scene (:func:`~torchrl_daecrit.viz.figures.fig7_scenario`), both methods,
   with and without Biased(2).
@@ -59,15 +64,16 @@ __all__ = [
     "reproduce",
 ]
 
-EXPERIMENTS = ("table1", "table2", "table3", "table4", "fig6", "fig7", "teams")
-#: Order of ``all``, the paper's experiments (Fig. 6 right after Table I: it reuses its cells); ``teams`` runs alone.
+EXPERIMENTS = ("table1", "table2", "table3", "table4", "fig6", "fig7", "teams", "sensing")
+#: Order of ``all``, the paper's experiments (Fig. 6 right after Table I: it reuses its cells); ``teams`` and
+#: ``sensing`` run alone.
 ALL_ORDER = ("table1", "fig6", "fig7", "table2", "table3", "table4")
 #: (sets, cases per set) of the paper.
 FULL_SIZES = {"table1": (10, 200), "table2": (15, 200), "table3": (10, 200), "table4": (10, 200), "fig6": (10, 200),
-              "teams": (1, 200)}
+              "teams": (1, 200), "sensing": (10, 200)}
 #: (sets, cases per set) of ``--quick`` (minutes on 2 CPU cores; the output states them).
 QUICK_SIZES = {"table1": (3, 20), "table2": (2, 15), "table3": (2, 20), "table4": (2, 15), "fig6": (3, 20),
-               "teams": (1, 3)}
+               "teams": (1, 3), "sensing": (1, 10)}
 
 TABLE1_ATTACK = {"attack": "biased", "attack_scale": 2.0, "attack_targets": "all", "attack_start": 1}
 TABLE3_ATTACK = {"attack": "biased", "attack_scale": 1.0, "attack_targets": 1, "attack_start": 10, "attack_end": 20}
@@ -86,6 +92,16 @@ TEAM_DEFENSES = (("none", "Crit-LSTM"), ("dae", "DAE-Crit-LSTM"), ("deployable",
 TEAM_PLANNER = "crit_lstm_team.pt"
 TEAM_TRAINED = (("none", "Crit-LSTM (team)"), ("dae", "Crit-LSTM (team) + DAE"),
                 ("deployable", "Crit-LSTM (team) + deployable"))
+
+
+#: The sensing experiment (docs/sensing.md): Table I's protocol under each preset, with the planner trained
+#: with sensing noise behind the robust tracker (``recipes/crit_lstm_lidar_robust.yaml`` then ``crit_lstm_lidar_robust_long.yaml``) beside the shipped one.
+SENSING_PRESETS = ("ideal", "lidar", "radar", "broadcast")
+SENSING_PLANNER = "crit_lstm_sensing.pt"
+#: (planner weights file or None for the shipped Crit-LSTM, defense, method label)
+SENSING_METHODS = ((None, "none", "Crit-LSTM"), (None, "robust", "Crit-LSTM + robust"),
+                   (SENSING_PLANNER, "none", "Crit-LSTM (sensing)"),
+                   (SENSING_PLANNER, "robust", "Crit-LSTM (sensing) + robust"), (None, "dae", "DAE-Crit-LSTM (PRIVILEGED oracle)"))
 
 
 #: A defense folder's optional fitted Kalman model (``--defense-dir``), used instead of ``ssr.pt``.
@@ -233,6 +249,23 @@ def experiment_rows(name: str, opts: ReproduceOptions) -> list[dict]:
         for defense in TABLE3_DEFENSES:
             cfg = {**_defense_row(opts, defense), "obstacles": (1, 10), **TABLE3_ATTACK}
             add({"defense": defense, "method": "DAE-Crit-LSTM" if defense == "dae" else "Crit-LSTM"}, cfg)
+    elif name == "sensing":
+        if opts.sensing != "ideal":
+            raise ConfigError(f"sensing={opts.sensing!r}: the sensing experiment runs every preset "
+                              f"({', '.join(SENSING_PRESETS)}) as its own axis; leave --sensing out")
+        for preset in SENSING_PRESETS:
+            for attack in ("N", "Y"):
+                for planner_file, defense, method in SENSING_METHODS:
+                    cfg = {**_defense_row(opts, defense), "obstacles": (1, 10)}
+                    if planner_file is not None:
+                        cfg["checkpoint"] = str(opts.checkpoint_dir / planner_file)
+                    if defense == "none":
+                        cfg.pop("defense", None)
+                    if preset != "ideal":
+                        cfg["sensing"] = preset
+                    if attack == "Y":
+                        cfg.update(TABLE1_ATTACK)
+                    add({"sensing": preset, "attack": attack, "defense": defense, "method": method}, cfg)
     elif name == "teams":
         for robots in TEAM_ROBOTS:
             for attack in ("N", "Y"):
@@ -305,10 +338,14 @@ def _trained_with(path: str) -> str:
         payload = checked_load(path, PLANNER_SCHEMA, VERSION, required=("config",))
     except Exception as err:  # noqa: BLE001 - only a note; loading proper reports errors
         return f"unreadable ({err})"
-    d = payload["config"].get("defense")
-    if not d:
-        return "trained without a defense"
-    return f"trained with defense {d.get('name')!r}" + (f" (history {d['history']!r})" if d.get("history") else "")
+    cfg = payload["config"]
+    d = cfg.get("defense")
+    sensing = (payload.get("meta") or {}).get("sensing", "ideal")
+    with_sensing = "" if sensing == "ideal" else f", sensing {sensing!r}"
+    if not d or d.get("name", "none") == "none":
+        return "trained without a defense" + with_sensing
+    history = f" (history {d['history']!r})" if d.get("name") == "dae" and d.get("history") else ""
+    return f"trained with defense {d.get('name')!r}{history}{with_sensing}"
 
 
 def file_notes(rows: list[dict]) -> list[str]:
@@ -327,7 +364,7 @@ def _size_note(name: str, opts: ReproduceOptions) -> str:
     sets, cases = opts.sizes(name)
     psets, pcases = FULL_SIZES[name]
     kind = "quick run" if (sets, cases) != (psets, pcases) else "full protocol"
-    full = "full protocol" if name == "teams" else "paper"  # the paper has no teams experiment
+    full = "full protocol" if name in ("teams", "sensing") else "paper"  # the paper has no such experiment
     return f"{kind}: {sets} test sets x {cases} cases per row ({full}: {psets} x {pcases}); test seed {opts.seed}"
 
 
@@ -381,6 +418,15 @@ _TABLE_NOTES = {
               "(Table I's attack).",
               "Team success: cases in which every robot reaches its goal; Success, Collision, Timeout: over all "
               "robot episodes; Per-robot success: robot 0 .. K-1 (means over sets)."],
+    "sensing": ["Sensing presets of docs/sensing.md (noise, velocity bias, dropped detections, latency, range) on "
+                "the received obstacle states; own odometry exact. ideal = the paper's exact observations.",
+                "Attack Y: Biased(2) on every obstacle from step 1 (Table I's attack), on top of the sensing noise.",
+                "robust: the robust tracker (docs/robust-estimator.md) with its noise row of the preset; deployable "
+                "(reads no ground truth).",
+                "DAE-Crit-LSTM with history 'oracle' is PRIVILEGED: its DAE is handed the true previous state "
+                "(the paper's setting), which no robot under sensing noise has.",
+                "Crit-LSTM (sensing): the Crit-LSTM fine-tuned with sensing noise behind the robust tracker "
+                "(recipes/crit_lstm_lidar_robust.yaml, then crit_lstm_lidar_robust_long.yaml; docs/results.md)."],
 }
 
 
@@ -455,6 +501,26 @@ def run_teams(opts: ReproduceOptions) -> dict:
     res["png"] = str(plot_teams(series, opts.out / "teams.png",
                                 title=f"Teams: {sets} set(s) x {cases} cases per K, {TEAM_OBSTACLES[0]}..{TEAM_OBSTACLES[1]} "
                                       "ORCA obstacles; attack = Biased(2) on every view"))
+    return res
+
+
+def run_sensing(opts: ReproduceOptions) -> dict:
+    """The sensing table (``OUT/sensing.{md,csv,json}``) and success against the position noise (``OUT/sensing.png``)."""
+    from ..viz.figures import plot_sensing
+
+    res = run_table("sensing", opts)
+    series: dict = {}
+    for row in res["table"].rows:
+        preset, sigma, attack, method = row[:4]
+        s = series.setdefault(f"{'attack' if attack == 'Y' else 'clean'}, {method}",
+                              {"sigma_pos": [], "preset": [], "success": []})
+        s["sigma_pos"].append(sigma)
+        s["preset"].append(preset)
+        s["success"].append(row[6])
+    sets, cases = opts.sizes("sensing")
+    res["png"] = str(plot_sensing(series, opts.out / "sensing.png",
+                                  title=f"Sensing presets: {sets} set(s) x {cases} cases, 1..10 obstacles; "
+                                        "attack = Biased(2) on every obstacle"))
     return res
 
 
@@ -533,6 +599,8 @@ def reproduce(names: list[str] | tuple[str, ...] | str, opts: ReproduceOptions) 
             done[n] = run_fig7(opts)
         elif n == "teams":
             done[n] = run_teams(opts)
+        elif n == "sensing":
+            done[n] = run_sensing(opts)
         else:
             done[n] = run_table(n, opts)
     if missing:

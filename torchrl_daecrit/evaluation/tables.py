@@ -37,6 +37,7 @@ __all__ = [
     "build_table3",
     "build_table4",
     "build_teams",
+    "build_sensing",
     "BUILDERS",
 ]
 
@@ -275,5 +276,25 @@ def build_teams(rows: list[tuple[dict, dict]], title: str | None = None, notes: 
                  list(notes or []))
 
 
+def build_sensing(rows: list[tuple[dict, dict]], title: str | None = None, notes: list[str] | None = None) -> Table:
+    """Sensing presets (docs/sensing.md): Sensing, its position noise SD, Attack (N/Y), Method, Defense, rates.
+
+    No paper numbers: the paper evaluates exact observations only (``ideal``).
+    """
+    from ..sensing.presets import sensing_params
+
+    cols = [Column("Sensing"), Column("sigma_pos (m)", ".2f"), Column("Attack"), Column("Method"), Column("Defense"),
+            Column("DAE history"), Column("Success"), Column("Success SD"), Column("Collision"), Column("Timeout"),
+            Column("CorrErr (all entries)")]
+    out = []
+    for spec, s in rows:
+        lab = spec["labels"]
+        out.append([lab["sensing"], float(sensing_params(lab["sensing"]).get("sigma_pos", 0.0)), lab["attack"],
+                    lab["method"], lab["defense"], _history(spec), _m(s, "success"), _m(s, "success", "sd"),
+                    _m(s, "collision"), _m(s, "timeout"), _m(s, "correction_error_all")])
+    return Table("sensing", title or "Sensing presets: Table I's protocol with honest sensing noise", cols, out,
+                 list(notes or []))
+
+
 BUILDERS = {"table1": build_table1, "table2": build_table2, "table3": build_table3, "table4": build_table4,
-            "teams": build_teams}
+            "teams": build_teams, "sensing": build_sensing}

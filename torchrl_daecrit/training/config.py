@@ -132,7 +132,7 @@ _CHOICES = {
     "net": NETS,
     "lookahead": ("received", "true_reward", "simulator", "simulator_clean"),
     "env.scenario": ("circle_crossing", "square_crossing"),
-    "defense.name": ("none", "dae", "kalman", "ssr", "pid_piper", "delorean"),
+    "defense.name": ("none", "dae", "kalman", "ssr", "pid_piper", "delorean", "deployable", "robust"),
     "defense.history": ("oracle", "recursive", "received"),
 }
 _NULLABLE = {"defense.checkpoint", "init.checkpoint"}

@@ -50,6 +50,8 @@ def stack_kwargs(cfg: dict, seed: int | None = None) -> dict:
     opts = {"checkpoint": d["checkpoint"]} if d["checkpoint"] else {}
     if d["name"] == "dae":
         opts["history"] = d["history"]
+    if d["name"] == "robust":  # its noise model is the row of the training sensing (a list: the widest row)
+        opts["sensing"] = sensing
     return {**kw, "defense": d["name"], "defense_options": opts}
 
 

@@ -157,6 +157,8 @@ class ValueTrainer:
         mode = lookahead_of(self.cfg)
         if mode != "received":  # the result files name a PRIVILEGED training / evaluation mode
             meta["lookahead"] = f"{mode} (PRIVILEGED: the behaviour policy and the evaluations read ground truth)"
+        if self.cfg.get("sensing", "ideal") != "ideal":  # the training env's sensing (docs/sensing.md)
+            meta["sensing"] = copy.deepcopy(self.cfg["sensing"])
         d = self.cfg["defense"]
         defense = None if d["name"] == "none" else copy.deepcopy(d)
         save_planner(self.run_dir / "planner.pt", self.value_net, net=self.cfg["net"], defense=defense, meta=meta)

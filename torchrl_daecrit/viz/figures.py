@@ -22,7 +22,7 @@ import numpy as np  # noqa: E402
 from ..envs.scenarios import Scenario  # noqa: E402
 from .trajectory import Trajectory, draw_trajectory  # noqa: E402
 
-__all__ = ["FIG7_OBSTACLE_GOALS", "fig7_scenario", "plot_fig6", "plot_fig7", "plot_teams"]
+__all__ = ["FIG7_OBSTACLE_GOALS", "fig7_scenario", "plot_fig6", "plot_fig7", "plot_teams", "plot_sensing"]
 
 #: Obstacle goals of Fig. 7 (the caption's order); each starts at the opposite point.
 FIG7_OBSTACLE_GOALS = ((4.0, -4.0), (-4.0, -4.0), (-4.0, 4.0), (4.0, 4.0))
@@ -137,4 +137,44 @@ def plot_teams(series: Mapping[str, Mapping[str, Sequence[float]]], path: str | 
         ax.grid(alpha=0.3)
     axes[0].set_ylabel("rate")
     axes[1].legend(fontsize=7, loc="lower left")
+    return _save(fig, path, title, dpi=120)
+
+
+def plot_sensing(series: Mapping[str, Mapping[str, Sequence]], path: str | Path, title: str = "") -> Path:
+    """Success against the sensing preset's position noise SD: clean (left) and attacked (right).
+
+    Args:
+        series: ``label -> {"sigma_pos": [...], "preset": [...], "success": [...]}`` (same length); a label
+            starting with ``attack`` goes to the right panel, the others to the left.
+        path: PNG to write.
+        title: figure title.
+    """
+    if not series:
+        raise ValueError("series is empty: need at least one series")
+    for label, v in series.items():
+        n = len(v["sigma_pos"])
+        if n == 0 or len(v["preset"]) != n or len(v["success"]) != n:
+            raise ValueError(f"series {label!r}: sigma_pos, preset and success need the same non-zero length")
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig, axes = plt.subplots(1, 2, figsize=(11, 4.4), sharey=True)
+    for ax, attacked, name in ((axes[0], False, "Clean"), (axes[1], True, "Biased(2) attack")):
+        ticks: dict = {}
+        for label, v in series.items():
+            if label.startswith("attack") != attacked:
+                continue
+            order = sorted(range(len(v["sigma_pos"])), key=lambda i: v["sigma_pos"][i])
+            xs = [v["sigma_pos"][i] for i in order]
+            ys = [float("nan") if v["success"][i] is None else v["success"][i] for i in order]
+            ax.plot(xs, ys, marker="o", label=label.split(", ", 1)[-1])
+            ticks.update({v["sigma_pos"][i]: v["preset"][i] for i in order})
+        ax.set_xscale("symlog", linthresh=0.05)
+        ax.set_xticks(sorted(ticks))
+        ax.set_xticklabels([f"{ticks[x]}\n{x:g} m" for x in sorted(ticks)], fontsize=8)
+        ax.set_xlabel("sensing preset (position noise SD)")
+        ax.set_title(name)
+        ax.set_ylim(0.0, 1.02)
+        ax.grid(alpha=0.3)
+    axes[0].set_ylabel("success rate")
+    axes[0].legend(fontsize=7, loc="lower left")
     return _save(fig, path, title, dpi=120)
