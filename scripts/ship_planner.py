@@ -55,6 +55,8 @@ def main(argv: list[str] | None = None) -> int:
         side["lookahead"] = m["lookahead"]
     if m.get("sensing"):  # the training env's sensing noise (docs/sensing.md)
         side["sensing"] = m["sensing"]
+    if m.get("attack"):  # attacks in the training loop (docs/training.md)
+        side["attack"] = m["attack"]
     if args.note:
         side["note"] = args.note
     atomic_write_json(args.dest / f"{args.name}.json", side, indent=1)

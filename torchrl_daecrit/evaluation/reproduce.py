@@ -340,8 +340,11 @@ def _trained_with(path: str) -> str:
         return f"unreadable ({err})"
     cfg = payload["config"]
     d = cfg.get("defense")
-    sensing = (payload.get("meta") or {}).get("sensing", "ideal")
+    meta = payload.get("meta") or {}
+    sensing = meta.get("sensing", "ideal")
     with_sensing = "" if sensing == "ideal" else f", sensing {sensing!r}"
+    if meta.get("attack"):
+        with_sensing += f", attacks {meta['attack'].get('names')!r} in the loop"
     if not d or d.get("name", "none") == "none":
         return "trained without a defense" + with_sensing
     history = f" (history {d['history']!r})" if d.get("name") == "dae" and d.get("history") else ""

@@ -60,6 +60,11 @@ DEFAULTS: dict[str, Any] = {
     # deployable planner, Algorithm 1) or a PRIVILEGED mode that reads ground truth while acting
     # (CrowdNav trains with query_env on); validation and the final evaluation use the same mode
     "lookahead": "received",
+    # attacks on the training env's received positions (docs/training.md "Attacks in the loop"):
+    # "none", a training attack name or a list of them (one drawn per episode and robot view, or per
+    # entry with per: sample; "none" in the list gives clean episodes), Table II's parameters, all
+    # obstacles from step `start`; the held-out attacks are refused; validation runs clean
+    "attack": {"names": "none", "per": "episode", "start": 1},
     "defense": {  # frozen defense transform in the loop (DAE-X models)
         "name": "none",
         "checkpoint": None,
@@ -112,6 +117,7 @@ _RANGES = {
     "imitation.batch_size": (1, None),
     "imitation.safety_space": (0.0, 1.0),
     "rl.episodes": (0, None),
+    "attack.start": (0, None),
     "rl.lr": (0.0, None),
     "rl.momentum": (0.0, 1.0),
     "rl.batch_size": (1, None),
@@ -133,6 +139,7 @@ _CHOICES = {
     "lookahead": ("received", "true_reward", "simulator", "simulator_clean"),
     "env.scenario": ("circle_crossing", "square_crossing"),
     "defense.name": ("none", "dae", "kalman", "ssr", "pid_piper", "delorean", "deployable", "robust"),
+    "attack.per": ("episode", "sample"),
     "defense.history": ("oracle", "recursive", "received"),
 }
 _NULLABLE = {"defense.checkpoint", "init.checkpoint"}
@@ -213,6 +220,22 @@ def _walk(cfg: dict, defaults: dict, prefix: str = ""):
             yield path, value, default
 
 
+def _check_training_attacks(value: Any) -> Any:
+    """``attack.names``: ``"none"``, a training attack name, or a non-empty list of them (no held-out attack)."""
+    from ..attacks import ATTACKS, HELD_OUT
+
+    items = value if isinstance(value, list) else [value]
+    if not items or not all(isinstance(n, str) for n in items):
+        raise ConfigError(f"config key 'attack.names'={value!r} must be an attack name or a non-empty list of them")
+    for n in items:
+        if n not in ATTACKS:
+            raise ConfigError(f"config key 'attack.names': unknown attack {n!r}; valid: {', '.join(sorted(set(ATTACKS) - HELD_OUT))}")
+        if n in HELD_OUT:
+            raise ConfigError(f"config key 'attack.names': attack {n!r} is held out from training (evaluation only); "
+                              f"training attacks: {', '.join(sorted(set(ATTACKS) - HELD_OUT))}")
+    return list(value) if isinstance(value, list) else value
+
+
 def _check_robots(value: Any) -> Any:
     """``env.robots``: K in [1, 16], or a non-empty list of them (a curriculum over K)."""
     items = value if isinstance(value, list) else [value]
@@ -232,6 +255,8 @@ def _check_value(path: str, value: Any, default: Any, schema: _Schema = _VALUE) 
             raise ConfigError(f"config key 'sensing'={value!r}: {err}") from None
     if path == "env.robots" and schema is _VALUE:
         return _check_robots(value)
+    if path == "attack.names" and schema is _VALUE:
+        return _check_training_attacks(value)
     if path in schema.nullable:
         if value is None:
             return None

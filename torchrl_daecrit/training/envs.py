@@ -17,7 +17,7 @@ from ..evaluation.config import EvalConfig
 from ..evaluation.stack import make_stack, stack_transforms
 from ..planning.lookahead import NEXT_STATE_MODES
 
-__all__ = ["stack_kwargs", "make_training_env", "check_defense", "eval_config", "validate", "robots_of", "lookahead_of"]
+__all__ = ["stack_kwargs", "training_attack", "make_training_env", "check_defense", "eval_config", "validate", "robots_of", "lookahead_of"]
 
 
 def lookahead_of(cfg: dict) -> str:
@@ -44,6 +44,9 @@ def stack_kwargs(cfg: dict, seed: int | None = None) -> dict:
     sensing = cfg.get("sensing", "ideal")
     if sensing != "ideal":
         kw.update(sensing=sensing, sensing_seed=seed)
+    attack = training_attack(cfg, seed)
+    if attack is not None:
+        kw["attack"] = attack
     d = cfg["defense"]
     if d["name"] == "none":
         return kw
@@ -53,6 +56,28 @@ def stack_kwargs(cfg: dict, seed: int | None = None) -> dict:
     if d["name"] == "robust":  # its noise model is the row of the training sensing (a list: the widest row)
         opts["sensing"] = sensing
     return {**kw, "defense": d["name"], "defense_options": opts}
+
+
+def training_attack(cfg: dict, seed: int | None = None):
+    """The recipe's attack transform on the training env, or ``None`` (``attack.names: none``).
+
+    One name: that attack; a list: an :class:`~torchrl_daecrit.attacks.mixture.AttackMixture` drawing
+    one of them per episode and robot view (``attack.per: episode``) or per entry (``sample``). Each
+    with Table II's parameter, on every obstacle from step ``attack.start``. The generator seed is
+    derived from the env's ``seed`` (its own stream, apart from the env's and the sensing's).
+    """
+    from ..attacks import TABLE2_SCALES, make_attack
+    from ..attacks.mixture import AttackMixture
+
+    a = cfg.get("attack", {"names": "none"})
+    names = a["names"] if isinstance(a["names"], list) else [a["names"]]
+    if names == ["none"]:
+        return None
+    aseed = None if seed is None else (seed * 1_000_003 + 7_919) % (2**31 - 1)
+    if len(names) == 1:
+        return make_attack(names[0], TABLE2_SCALES.get(names[0]), start=a["start"], seed=aseed)
+    return AttackMixture([make_attack(n, TABLE2_SCALES.get(n)) for n in names], per=a["per"], start_step=a["start"],
+                         seed=aseed)
 
 
 def check_defense(cfg: dict) -> None:

@@ -159,6 +159,8 @@ class ValueTrainer:
             meta["lookahead"] = f"{mode} (PRIVILEGED: the behaviour policy and the evaluations read ground truth)"
         if self.cfg.get("sensing", "ideal") != "ideal":  # the training env's sensing (docs/sensing.md)
             meta["sensing"] = copy.deepcopy(self.cfg["sensing"])
+        if self.cfg.get("attack", {}).get("names", "none") != "none":  # attacks in the training loop
+            meta["attack"] = copy.deepcopy(self.cfg["attack"])
         d = self.cfg["defense"]
         defense = None if d["name"] == "none" else copy.deepcopy(d)
         save_planner(self.run_dir / "planner.pt", self.value_net, net=self.cfg["net"], defense=defense, meta=meta)
