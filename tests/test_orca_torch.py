@@ -196,3 +196,212 @@ def test_bad_orca_backend(bad):
         OrcaPolicy(orca_backend=bad)
     with pytest.raises(ConfigError, match="orca_backend"):
         ObstacleOrca(1, 0.25, backend=bad)
+
+
+# --- A scalar float64 transcription of RVO2 (Agent::computeNeighbors, computeNewVelocity,
+# linearProgram1/2/3), one agent at a time, in RVO2's expression order: the vectorised torch
+# code must give the same bits (up to the sign of zero). ``stats`` counts the branches taken.
+# Square roots are torch's: its CPU float64 sqrt is not always math.sqrt's correctly rounded one.
+
+def _sqrt(v: float) -> float:
+    return float(torch.sqrt(torch.tensor(v, dtype=torch.float64)))
+
+
+def _rvo2_lp1(lines, n, radius, opt, dir_opt, stats):
+    (pnx, pny), (dnx, dny) = lines[n]
+    dot = pnx * dnx + pny * dny
+    disc = dot * dot + radius * radius - (pnx * pnx + pny * pny)
+    if disc < 0.0:
+        return None
+    sq = _sqrt(disc)
+    t_left, t_right = -dot - sq, -dot + sq
+    for (pjx, pjy), (djx, djy) in lines[:n]:
+        denom = dnx * djy - dny * djx
+        numer = djx * (pny - pjy) - djy * (pnx - pjx)
+        if abs(denom) <= 0.00001:
+            stats["lp1_parallel"] += 1
+            if numer < 0.0:
+                return None
+            continue
+        t = numer / denom
+        if denom >= 0.0:
+            t_right = min(t_right, t)
+        else:
+            t_left = max(t_left, t)
+        if t_left > t_right:
+            return None
+    if dir_opt:
+        t = t_right if opt[0] * dnx + opt[1] * dny > 0.0 else t_left
+    else:
+        t = dnx * (opt[0] - pnx) + dny * (opt[1] - pny)
+        t = t_left if t < t_left else (t_right if t > t_right else t)
+    return (pnx + t * dnx, pny + t * dny)
+
+
+def _rvo2_lp2(lines, radius, opt, dir_opt, stats):
+    ox, oy = opt
+    if dir_opt:
+        result = (ox * radius, oy * radius)
+    elif ox * ox + oy * oy > radius * radius:
+        inv = 1.0 / _sqrt(ox * ox + oy * oy)
+        result = (ox * inv * radius, oy * inv * radius)
+    else:
+        result = (ox, oy)
+    for i, ((px, py), (dx, dy)) in enumerate(lines):
+        if dx * (py - result[1]) - dy * (px - result[0]) > 0.0:
+            new = _rvo2_lp1(lines, i, radius, opt, dir_opt, stats)
+            if new is None:
+                return i, result
+            result = new
+    return len(lines), result
+
+
+def _rvo2_lp3(lines, begin, radius, result, stats):
+    distance = 0.0
+    for i in range(begin, len(lines)):
+        (pix, piy), (dix, diy) = lines[i]
+        if dix * (piy - result[1]) - diy * (pix - result[0]) > distance:
+            proj = []
+            for (pjx, pjy), (djx, djy) in lines[:i]:
+                determinant = dix * djy - diy * djx
+                if abs(determinant) <= 0.00001:
+                    stats["lp3_parallel"] += 1
+                    if dix * djx + diy * djy > 0.0:
+                        continue
+                    point = (0.5 * (pix + pjx), 0.5 * (piy + pjy))
+                else:
+                    s = (djx * (piy - pjy) - djy * (pix - pjx)) / determinant
+                    point = (pix + s * dix, piy + s * diy)
+                ex, ey = djx - dix, djy - diy
+                inv = 1.0 / _sqrt(ex * ex + ey * ey)
+                proj.append((point, (ex * inv, ey * inv)))
+            fail, new = _rvo2_lp2(proj, radius, (-diy, dix), True, stats)
+            if fail < len(proj):
+                stats["lp3_lp2_failed"] += 1
+            else:
+                result = new
+            distance = dix * (piy - result[1]) - diy * (pix - result[0])
+    return result
+
+
+def rvo2_float64_velocities(P, V, PR, R, MS, M, neighbor_dist=10.0, max_neighbors=10, time_horizon=5.0, time_step=0.25):
+    """Every real agent's new velocity by the scalar transcription, and branch counts."""
+    stats = dict(lp1_parallel=0, lp3_parallel=0, lp3_lp2_failed=0, lp3=0, collision=0)
+    out = np.zeros_like(P)
+    inv_th, inv_ts = 1.0 / time_horizon, 1.0 / time_step
+    for s in range(P.shape[0]):
+        idx = [a for a in range(P.shape[1]) if M[s, a]]
+        for a in idx:
+            (x, y), (vx, vy) = P[s, a].tolist(), V[s, a].tolist()
+            nbrs = []  # insertAgentNeighbor: sorted by distance, an equal distance after the earlier one
+            range_sq = neighbor_dist * neighbor_dist
+            for b in idx:
+                ddx, ddy = x - P[s, b, 0], y - P[s, b, 1]
+                dist_sq = float(ddx * ddx + ddy * ddy)
+                if b != a and dist_sq < range_sq:
+                    k = len(nbrs) if len(nbrs) < max_neighbors else len(nbrs) - 1
+                    nbrs = nbrs[:k]
+                    while k > 0 and dist_sq < nbrs[k - 1][0]:
+                        k -= 1
+                    nbrs.insert(k, (dist_sq, b))
+                    if len(nbrs) == max_neighbors:
+                        range_sq = nbrs[-1][0]
+            lines = []
+            for _, b in nbrs:
+                rpx, rpy = float(P[s, b, 0] - x), float(P[s, b, 1] - y)
+                rvx, rvy = float(vx - V[s, b, 0]), float(vy - V[s, b, 1])
+                d_sq = rpx * rpx + rpy * rpy
+                comb = float(R[s, a] + R[s, b])
+                comb_sq = comb * comb
+                if d_sq > comb_sq:
+                    wx, wy = rvx - inv_th * rpx, rvy - inv_th * rpy
+                    w_len_sq = wx * wx + wy * wy
+                    dot = wx * rpx + wy * rpy
+                    if dot < 0.0 and dot * dot > comb_sq * w_len_sq:
+                        w_len = _sqrt(w_len_sq)
+                        inv = 1.0 / w_len
+                        ux, uy = wx * inv, wy * inv
+                        d = (uy, -ux)
+                        u = ((comb * inv_th - w_len) * ux, (comb * inv_th - w_len) * uy)
+                    else:
+                        leg = _sqrt(d_sq - comb_sq)
+                        inv = 1.0 / d_sq
+                        if rpx * wy - rpy * wx > 0.0:
+                            d = ((rpx * leg - rpy * comb) * inv, (rpx * comb + rpy * leg) * inv)
+                        else:
+                            d = (-(rpx * leg + rpy * comb) * inv, -(-rpx * comb + rpy * leg) * inv)
+                        dot2 = rvx * d[0] + rvy * d[1]
+                        u = (dot2 * d[0] - rvx, dot2 * d[1] - rvy)
+                else:
+                    stats["collision"] += 1
+                    wx, wy = rvx - inv_ts * rpx, rvy - inv_ts * rpy
+                    w_len = _sqrt(wx * wx + wy * wy)
+                    inv = 1.0 / w_len
+                    ux, uy = wx * inv, wy * inv
+                    d = (uy, -ux)
+                    u = ((comb * inv_ts - w_len) * ux, (comb * inv_ts - w_len) * uy)
+                lines.append(((vx + 0.5 * u[0], vy + 0.5 * u[1]), d))
+            radius = float(MS[s, a])
+            fail, result = _rvo2_lp2(lines, radius, tuple(PR[s, a].tolist()), False, stats)
+            if fail < len(lines):
+                stats["lp3"] += 1
+                result = _rvo2_lp3(lines, fail, radius, result, stats)
+            out[s, a] = result
+    return out, stats
+
+
+def stress_scenes(seed: int, S: int = 300, A: int = 12):
+    """Degenerate scenes: crowds packed into 0.3-1 m (infeasible linearProgram2, linearProgram3),
+    agents on a grid line or a lattice at rest or in lockstep (exactly parallel half-planes,
+    exactly equal distances), some with max speed 0.2 (linearProgram1's circle test)."""
+    rng = np.random.default_rng(seed)
+    P, V, PR = (np.zeros((S, A, 2)) for _ in range(3))
+    R, MS = np.full((S, A), 0.31), np.ones((S, A))
+    M = np.zeros((S, A), dtype=bool)
+    for s in range(S):
+        n = int(rng.integers(2, A + 1))
+        kind = s % 3
+        if kind == 0:  # packed crowd
+            P[s, :n] = _f32(rng.uniform(-1, 1, (n, 2)) * rng.choice([0.3, 0.6, 1.0]))
+            V[s, :n] = _f32(rng.uniform(-1, 1, (n, 2)))
+        elif kind == 1:  # on a line, spacing 0.25-1 m, all at rest or all with one velocity
+            k = np.arange(n) - n // 2
+            axis = rng.choice([[1.0, 0.0], [0.0, 1.0], [0.6, 0.8]])
+            P[s, :n] = _f32(k[:, None] * rng.choice([0.25, 0.5, 1.0]) * axis)
+            V[s, :n] = _f32(rng.uniform(-1, 1, 2)) if rng.random() < 0.5 else 0.0
+        else:  # lattice with integer coordinates
+            P[s, :n] = rng.choice(np.array([[i, j] for i in range(-2, 3) for j in range(-2, 3)], dtype=np.float64) * 0.5, n, replace=False)
+            V[s, :n] = _f32(rng.choice([-0.5, 0.0, 0.5], (n, 2)))
+        PR[s, :n] = _f32(rng.uniform(-1.3, 1.3, (n, 2)))
+        MS[s, :n] = _f32(np.where(rng.random(n) < 0.2, 0.2, 1.0))
+        M[s, :n] = True
+    return P, V, PR, R, MS, M
+
+
+@pytest.mark.parametrize("which", ["random", "stress"])
+def test_float64_is_rvo2_transcription_bit_for_bit(which, scenes):
+    """Per agent, the batched float64 result is the scalar float64 RVO2 transcription's, to the bit:
+    every vectorised shortcut (linearProgram1 over all earlier lines at once, compacted
+    linearProgram2 passes, linearProgram3's speculative projected problems, the sparse collision
+    branch) must reproduce RVO2's sequential order. The scenes cover the branches it vectorises."""
+    sc = scenes[0] if which == "random" else stress_scenes(1)
+    ref, stats = rvo2_float64_velocities(*sc)
+    t = [torch.from_numpy(a) for a in sc]
+    got = orca_new_velocity(*t, **KW).numpy()
+    M = sc[5]
+    bad = np.argwhere(M & ~(got == ref).all(-1))
+    assert len(bad) == 0, (len(bad), bad[:5], got[tuple(bad[0])], ref[tuple(bad[0])])
+    assert stats["lp3"] > 1000 and stats["collision"] > 1000
+    if which == "stress":
+        assert stats["lp1_parallel"] > 200 and stats["lp3_parallel"] > 200, stats
+
+
+def test_stress_scenes_agree_with_pyrvo():
+    """The degenerate scenes in RVO2's float32, per agent against pyrvo."""
+    sc = stress_scenes(2)
+    ref, _ = pyrvo_step(*sc)
+    t = [torch.from_numpy(a).float() for a in sc[:5]]
+    got = orca_new_velocity(*t, torch.from_numpy(sc[5]), **KW).double().numpy()
+    err = np.abs(got - ref).max(-1)[sc[5]]
+    assert (err == 0).mean() > 0.95, (err == 0).mean()
+    assert (err < 1e-4).mean() > 0.99, (err < 1e-4).mean()

@@ -9,10 +9,14 @@ follow (paper Sec. V, the simulation setup; docs/env.md).
 
 Layout: ``S`` simulators, ``A`` agent slots each (``mask`` marks the real ones,
 the rest is padding); tensors ``[S, A, 2]``. Everything is vectorised over the
-simulators and agents; Python loops run over the constraint index only. The
-arithmetic follows RVO2's expression order (a vector divided by a scalar is
-multiplied by the reciprocal, as RVO2's ``Vector2::operator/``), in the dtype
-of the inputs: the env uses float64; RVO2 itself computes in float32.
+simulators and agents; Python loops run over the constraint index only: one
+pass per line in ``linearProgram2`` (``linearProgram1`` on the violating agents
+only, over all earlier lines at once), and ``linearProgram3`` solves all its
+projected problems as one batch before one selecting pass. The arithmetic
+follows RVO2's expression order (a vector divided by a scalar is multiplied by
+the reciprocal, as RVO2's ``Vector2::operator/``), in the dtype of the inputs:
+the env uses float64; RVO2 itself computes in float32. tests/test_orca_torch.py
+checks the float64 results bit for bit against a scalar transcription of RVO2.
 
 Neighbour order: RVO2 inserts the ``max_neighbors`` nearest agents within
 ``neighbor_dist`` (strictly closer) by distance, an equal distance keeping the
@@ -46,105 +50,163 @@ def _det(ax, ay, bx, by):
     return ax * by - ay * bx
 
 
-def _lp1(px, py, dx, dy, active, n, radius, ox, oy, dir_opt: bool):
-    """``linearProgram1`` on line ``n`` for a batch ``[G]`` of agents.
+def _lp2(lines, radius, ox, oy, dir_opt: bool):
+    """``linearProgram2`` for a batch of ``[P]`` problems.
 
-    ``px..dy``/``active``: ``[G, L]`` lines (only ``j < n`` with ``active`` bound
-    line n); ``radius``, ``ox``, ``oy``: ``[G]``. Returns ``(ok, rx, ry)``.
+    ``lines``: ``[4, P, L]`` (point x, y, direction x, y; inactive lines all
+    zero: they are never violated and bound nothing). Returns ``(fail_line,
+    result [2, P])``: ``fail_line`` is the index of the line it fails on, ``L``
+    when it succeeds (the result is then the one before that line, as in RVO2).
+
+    One Python iteration per line; ``linearProgram1`` runs only on the problems
+    that violate the line (compacted), vectorised over the earlier lines ``j``
+    (``tLeft`` the max, ``tRight`` the min over the bounding lines). Its
+    per-line parts (the max-speed circle's chord, the optimum's parameter on
+    the line) do not depend on the current result: computed up front.
     """
-    pnx, pny, dnx, dny = px[:, n], py[:, n], dx[:, n], dy[:, n]
-    dot = pnx * dnx + pny * dny
-    disc = dot * dot + radius * radius - (pnx * pnx + pny * pny)
-    ok = disc >= 0.0
-    sq = torch.sqrt(disc.clamp_min(0.0))
-    t_left = -dot - sq
-    t_right = -dot + sq
-    if n > 0:
-        pjx, pjy, djx, djy, act = px[:, :n], py[:, :n], dx[:, :n], dy[:, :n], active[:, :n]
-        denom = _det(dnx.unsqueeze(1), dny.unsqueeze(1), djx, djy)
-        numer = _det(djx, djy, pnx.unsqueeze(1) - pjx, pny.unsqueeze(1) - pjy)
-        parallel = denom.abs() <= RVO_EPSILON
-        ok = ok & ~(act & parallel & (numer < 0.0)).any(1)
-        bound = act & ~parallel
-        t = numer / torch.where(parallel, torch.ones_like(denom), denom)
-        inf = torch.full_like(t, float("inf"))
-        right = bound & (denom >= 0.0)
-        left = bound & (denom < 0.0)
-        t_right = torch.minimum(t_right, torch.where(right, t, inf).amin(1))
-        t_left = torch.maximum(t_left, torch.where(left, t, -inf).amax(1))
-        ok = ok & ~(t_left > t_right)
+    _, P, L = lines.shape
+    dev, dtype = lines.device, lines.dtype
     if dir_opt:
-        t_sel = torch.where(ox * dnx + oy * dny > 0.0, t_right, t_left)
-    else:
-        t = dnx * (ox - pnx) + dny * (oy - pny)
-        t_sel = torch.where(t < t_left, t_left, torch.where(t > t_right, t_right, t))
-    return ok, pnx + t_sel * dnx, pny + t_sel * dny
-
-
-def _lp2(px, py, dx, dy, active, radius, ox, oy, dir_opt: bool, rx=None, ry=None):
-    """``linearProgram2`` for ``[G]`` agents; returns ``(fail_line, rx, ry)``.
-
-    ``fail_line`` is the index of the line it fails on, ``L`` when it succeeds
-    (the result is then the one before that line, as in RVO2).
-    """
-    G, L = px.shape
-    if dir_opt:
-        rx, ry = ox * radius, oy * radius
+        r = torch.stack([ox * radius, oy * radius])
     else:
         norm_sq = ox * ox + oy * oy
         outside = norm_sq > radius * radius
         norm = torch.where(outside, torch.sqrt(norm_sq), torch.ones_like(norm_sq))
         inv = 1.0 / norm
-        rx = torch.where(outside, ox * inv * radius, ox)  # normalize(optVelocity) * radius
-        ry = torch.where(outside, oy * inv * radius, oy)
-    fail = torch.full((G,), L, dtype=torch.long, device=px.device)
-    running = torch.ones(G, dtype=torch.bool, device=px.device)
+        # normalize(optVelocity) * radius
+        r = torch.stack([torch.where(outside, ox * inv * radius, ox), torch.where(outside, oy * inv * radius, oy)])
+    fail = torch.full((P,), L, dtype=torch.long, device=dev)
+    if L == 0 or P == 0:
+        return fail, r
+    px, py, dx, dy = lines
+    inf = torch.tensor(float("inf"), dtype=dtype, device=dev)
+    neg_inf = -inf
+    # linearProgram1's chord [tLeft, tRight] of the max-speed circle (discriminant < 0: tLeft = inf, fails).
+    rad, o_x, o_y = radius.unsqueeze(1), ox.unsqueeze(1), oy.unsqueeze(1)
+    dot = px * dx + py * dy
+    disc = dot * dot + rad * rad - (px * px + py * py)
+    sq = torch.sqrt(disc.clamp_min(0.0))
+    t_left0 = torch.where(disc >= 0.0, -dot - sq, inf)
+    sel = (o_x * dx + o_y * dy > 0.0).to(dtype) if dir_opt else dx * (o_x - px) + dy * (o_y - py)
+    local = torch.stack([t_left0, -dot + sq, sel], 1).permute(2, 1, 0).unsqueeze(3).unbind(0)  # per line [3, P, 1]
+    cols = [t.t().unbind(0) for t in (px, py, dx, dy)]  # per line [P]
+    rx, ry = r[0], r[1]  # views: r is updated in place
+    running = None  # [P] bool, problems not yet failed (None: all)
     for i in range(L):
-        viol = running & active[:, i] & (_det(dx[:, i], dy[:, i], px[:, i] - rx, py[:, i] - ry) > 0.0)
-        if not bool(viol.any()):
-            continue
+        viol = cols[2][i] * (cols[1][i] - ry) - cols[3][i] * (cols[0][i] - rx) > 0.0  # det(direction, point - result) > 0
+        if running is not None:
+            viol = viol & running
         g = viol.nonzero().squeeze(1)
-        ok, nx, ny = _lp1(px[g], py[g], dx[g], dy[g], active[g], i, radius[g], ox[g], oy[g], dir_opt)
-        gok, gbad = g[ok], g[~ok]
-        rx, ry = rx.clone(), ry.clone()
-        rx[gok], ry[gok] = nx[ok], ny[ok]
-        fail[gbad] = i
-        running[gbad] = False
-    return fail, rx, ry
+        if g.numel() == 0:
+            continue
+        sub = lines.index_select(1, g)  # [4, g, L]
+        pnx, pny, dnx, dny = sub[:, :, i : i + 1]  # [g, 1]
+        t_left, t_right, sel_g = local[i].index_select(1, g)
+        if i > 0:
+            pjx, pjy, djx, djy = sub[:, :, :i]
+            denom = dnx * djy - dny * djx  # det(lines[lineNo].direction, lines[j].direction)
+            numer = djx * (pny - pjy) - djy * (pnx - pjx)  # det(lines[j].direction, lines[lineNo].point - lines[j].point)
+            t = numer / denom
+            # Bounds on the right where denominator > RVO_EPSILON, on the left where < -RVO_EPSILON;
+            # |denominator| <= RVO_EPSILON is parallel: fails (tRight = -inf) on a negative numerator.
+            t_r = torch.where(denom > RVO_EPSILON, t, inf)
+            parallel = denom.abs() <= RVO_EPSILON
+            if bool(parallel.any()):  # rare in practice (inactive lines are parallel but have numerator 0)
+                t_r = torch.where(parallel & (numer < 0.0), neg_inf, t_r)
+            t_right = torch.minimum(t_right, t_r.amin(1, keepdim=True))
+            t_left = torch.maximum(t_left, torch.where(denom < -RVO_EPSILON, t, neg_inf).amax(1, keepdim=True))
+        if dir_opt:
+            t_sel = torch.where(sel_g > 0.0, t_right, t_left)
+        else:  # t < tLeft: tLeft, t > tRight: tRight (where it succeeds, tLeft <= tRight)
+            t_sel = torch.clamp(sel_g, t_left, t_right)
+        new = torch.cat([pnx + t_sel * dnx, pny + t_sel * dny], 1).t()
+        ok = (t_left <= t_right).squeeze(1)
+        if running is None:
+            if bool(ok.all()):
+                r.index_copy_(1, g, new)
+                continue
+            running = torch.ones(P, dtype=torch.bool, device=dev)
+        # Where linearProgram1 fails the result stays and the problem stops at line i.
+        r.index_copy_(1, g, torch.where(ok, new, r.index_select(1, g)))
+        fail.index_copy_(0, g, torch.where(ok, L, i))
+        running.index_copy_(0, g, ok)
+    return fail, r
 
 
-def _lp3(px, py, dx, dy, active, begin, radius, rx, ry):
-    """``linearProgram3`` (no obstacle lines) for ``[G]`` agents; returns the result."""
-    G, L = px.shape
-    distance = torch.zeros_like(rx)
-    for i in range(int(begin.min()), L):
-        cond = active[:, i] & (i >= begin) & (_det(dx[:, i], dy[:, i], px[:, i] - rx, py[:, i] - ry) > distance)
+#: problems per chunk of linearProgram3's speculative linearProgram2 batch
+_LP3_CHUNK = 4096
+
+
+def _lp3_problems(lines, active, pair, pg, pi, radius):
+    """linearProgram3's ``linearProgram2`` on line ``i``'s projected lines for the problems ``(g, i)``.
+
+    ``pair`` = ``g * L + i``; returns ``(fail_line, result [2, P])`` (``fail_line`` ``L - 1``: success).
+    """
+    _, G, L = lines.shape
+    dev, dtype = lines.device, lines.dtype
+    i_idx = torch.arange(L, device=dev)
+    pix, piy, dix, diy = lines.reshape(4, G * L).index_select(1, pair).unsqueeze(2)  # line i, [P, 1]
+    pjx, pjy, djx, djy = lines.index_select(1, pg)  # lines j, [P, L]
+    determinant = dix * djy - diy * djx  # det(lines[i].direction, lines[j].direction)
+    parallel = determinant.abs() <= RVO_EPSILON
+    same_dir = parallel & (dix * djx + diy * djy > 0.0)
+    safe_det = torch.where(parallel, torch.ones_like(determinant), determinant)
+    s = (djx * (piy - pjy) - djy * (pix - pjx)) / safe_det  # det(lines[j].direction, lines[i].point - lines[j].point)
+    qx = torch.where(parallel, 0.5 * (pix + pjx), pix + s * dix)
+    qy = torch.where(parallel, 0.5 * (piy + pjy), piy + s * diy)
+    ex, ey = djx - dix, djy - diy
+    en = torch.sqrt(ex * ex + ey * ey)
+    inv_en = 1.0 / torch.where(same_dir, torch.ones_like(en), en)
+    qdx, qdy = ex * inv_en, ey * inv_en  # normalize(lines[j].direction - lines[i].direction)
+    proj_active = active.index_select(0, pg) & ~same_dir & (i_idx < pi.unsqueeze(1))  # j < i, same direction skipped
+    zero = torch.zeros((), dtype=dtype, device=dev)
+    # Inactive: all zero. Line L - 1 is never a projected line (j < i <= L - 1).
+    proj = torch.stack([torch.where(proj_active, q, zero)[:, : L - 1] for q in (qx, qy, qdx, qdy)])
+    return _lp2(proj, radius.index_select(0, pg), -diy.squeeze(1), dix.squeeze(1), True)
+
+
+def _lp3(lines, active, begin, radius, r):
+    """``linearProgram3`` (no obstacle lines) for ``[G]`` agents: ``lines`` ``[4, G, L]``, result ``r`` ``[2, G]``.
+
+    RVO2 loops over lines ``i >= beginLine``; where line ``i`` is violated by
+    more than the current distance it solves ``linearProgram2`` on the lines
+    ``j < i`` projected onto line ``i`` (direction optimisation towards line i's
+    normal), a problem that does not depend on the current result. So every
+    ``(agent, i)`` problem is solved at once, speculatively, and the sequential
+    pass over ``i`` only selects. Returns the result ``[2, G]``.
+    """
+    _, G, L = lines.shape
+    dev, dtype = lines.device, lines.dtype
+    i_idx = torch.arange(L, device=dev)
+    valid = active & (i_idx >= begin.unsqueeze(1))  # [G, L]: the lines RVO2's loop visits
+    pair = valid.reshape(-1).nonzero().squeeze(1)  # problems (g, i), flat g * L + i
+    pg, pi = pair // L, pair % L
+    # In chunks of problems: the [P, L] temporaries stay in cache.
+    fails, cands = [], []
+    for c in range(0, pair.numel(), _LP3_CHUNK):
+        f, cd = _lp3_problems(lines, active, pair[c : c + _LP3_CHUNK], pg[c : c + _LP3_CHUNK], pi[c : c + _LP3_CHUNK], radius)
+        fails.append(f)
+        cands.append(cd)
+    fail, cand = (fails[0], cands[0]) if len(fails) == 1 else (torch.cat(fails), torch.cat(cands, 1))
+    # Candidates [G, L]; LP2 failing on a projected line keeps the current result.
+    take = torch.zeros(G * L, dtype=torch.bool, device=dev)
+    take[pair] = fail == L - 1
+    cand_full = torch.zeros(2, G * L, dtype=dtype, device=dev)
+    cand_full[:, pair] = cand
+    take, cand_full = take.view(G, L), cand_full.view(2, G, L)
+    distance = torch.zeros(G, dtype=dtype, device=dev)
+    b0 = int(begin.min())
+    cols = [t[:, b0:].t().unbind(0) for t in (*lines, valid, take, *cand_full)]  # per line i >= b0: [G]
+    for pnx, pny, dnx, dny, valid_i, take_i, cx, cy in zip(*cols):
+        rx, ry = r
+        cond = valid_i & (dnx * (pny - ry) - dny * (pnx - rx) > distance)  # det(direction, point - result)
         if not bool(cond.any()):
             continue
-        g = cond.nonzero().squeeze(1)
-        dix, diy, pix, piy = dx[g, i : i + 1], dy[g, i : i + 1], px[g, i : i + 1], py[g, i : i + 1]
-        djx, djy, pjx, pjy = dx[g, :i], dy[g, :i], px[g, :i], py[g, :i]
-        determinant = _det(dix, diy, djx, djy)
-        parallel = determinant.abs() <= RVO_EPSILON
-        same_dir = parallel & (dix * djx + diy * djy > 0.0)
-        safe_det = torch.where(parallel, torch.ones_like(determinant), determinant)
-        s = _det(djx, djy, pix - pjx, piy - pjy) / safe_det
-        qx = torch.where(parallel, 0.5 * (pix + pjx), pix + s * dix)
-        qy = torch.where(parallel, 0.5 * (piy + pjy), piy + s * diy)
-        ex, ey = djx - dix, djy - diy
-        en = torch.sqrt(ex * ex + ey * ey)
-        inv_en = 1.0 / torch.where(same_dir, torch.ones_like(en), en)
-        qdx, qdy = ex * inv_en, ey * inv_en  # normalize(lines[j].direction - lines[i].direction)
-        proj_active = active[g, :i] & ~same_dir
-        fail, nx, ny = _lp2(qx, qy, qdx, qdy, proj_active, radius[g], -diy.squeeze(1), dix.squeeze(1), True)
-        keep = fail < i  # LP2 failed on a projected line: keep the current result
-        nx = torch.where(keep, rx[g], nx)
-        ny = torch.where(keep, ry[g], ny)
-        rx, ry = rx.clone(), ry.clone()
-        rx[g], ry[g] = nx, ny
-        distance = distance.clone()
-        distance[g] = _det(dix.squeeze(1), diy.squeeze(1), pix.squeeze(1) - nx, piy.squeeze(1) - ny)
-    return rx, ry
+        upd = cond & take_i
+        rx, ry = torch.where(upd, cx, rx), torch.where(upd, cy, ry)
+        r = torch.stack([rx, ry])
+        distance = torch.where(cond, dnx * (pny - ry) - dny * (pnx - rx), distance)
+    return r
 
 
 def orca_new_velocity(
@@ -179,9 +241,10 @@ def orca_new_velocity(
     S, A, _ = pos.shape
     Q = A if num_query is None else int(num_query)
     dtype, dev = pos.dtype, pos.device
+    L = max(0, min(int(max_neighbors), A - 1))
     x, y = pos[..., 0], pos[..., 1]
-    vx, vy = vel[..., 0], vel[..., 1]
     qmask = mask[:, :Q]
+    inf = torch.tensor(float("inf"), dtype=dtype, device=dev)
 
     # computeNeighbors: the max_neighbors nearest within neighbor_dist, by distance (stable: ties by index).
     ddx = x[:, :Q].unsqueeze(2) - x.unsqueeze(1)  # position_ - agent->position_
@@ -189,22 +252,19 @@ def orca_new_velocity(
     dist_sq = ddx * ddx + ddy * ddy  # [S, Q, A]
     eye = torch.eye(Q, A, dtype=torch.bool, device=dev)
     cand = qmask.unsqueeze(2) & mask.unsqueeze(1) & ~eye & (dist_sq < neighbor_dist * neighbor_dist)
-    L = max(0, min(int(max_neighbors), A - 1))
-    key = torch.where(cand, dist_sq, torch.full_like(dist_sq, float("inf")))
-    key_sorted, order = torch.sort(key, dim=2, stable=True)
-    nbr = order[:, :, :L]  # [S, Q, L]
-    active = torch.isfinite(key_sorted[:, :, :L]) & torch.gather(cand, 2, nbr)
-
-    def take(t):  # [S, A] -> neighbours' values [S, Q, L]
-        return torch.gather(t.unsqueeze(1).expand(S, Q, A), 2, nbr)
+    key_sorted, order = torch.sort(torch.where(cand, dist_sq, inf), dim=2, stable=True)
+    # Neighbour slot l of agent (s, q): [S * Q, L].
+    active = (key_sorted[:, :, :L] < inf).reshape(S * Q, L)
+    nbr = (order[:, :, :L] + (torch.arange(S, device=dev) * A).view(S, 1, 1)).reshape(-1)
+    feat = torch.stack([x, y, vel[..., 0], vel[..., 1], radius])  # [5, S, A]
+    ox_, oy_, ovx, ovy, orad = (f.reshape(-1).index_select(0, nbr).view(S * Q, L) for f in feat)
+    sx, sy, svx, svy, srad = feat[:, :, :Q].reshape(5, S * Q, 1)
 
     # computeNewVelocity: one ORCA half-plane per agent neighbour.
-    sx, sy = x[:, :Q].unsqueeze(2), y[:, :Q].unsqueeze(2)
-    svx, svy = vx[:, :Q].unsqueeze(2), vy[:, :Q].unsqueeze(2)
-    rpx, rpy = take(x) - sx, take(y) - sy  # relativePosition
-    rvx, rvy = svx - take(vx), svy - take(vy)  # relativeVelocity
+    rpx, rpy = ox_ - sx, oy_ - sy  # relativePosition
+    rvx, rvy = svx - ovx, svy - ovy  # relativeVelocity
     d_sq = rpx * rpx + rpy * rpy
-    comb = radius[:, :Q].unsqueeze(2) + take(radius)
+    comb = srad + orad
     comb_sq = comb * comb
     inv_th = 1.0 / time_horizon
     inv_ts = 1.0 / time_step
@@ -219,62 +279,68 @@ def orca_new_velocity(
     inv_w = 1.0 / w_len
     ux_c, uy_c = wx * inv_w, wy * inv_w  # unitW = w / wLength
     cut_dx, cut_dy = uy_c, -ux_c
-    cut_ux, cut_uy = (comb * inv_th - w_len) * ux_c, (comb * inv_th - w_len) * uy_c
+    cut_len = comb * inv_th - w_len
+    cut_ux, cut_uy = cut_len * ux_c, cut_len * uy_c
     leg = torch.sqrt((d_sq - comb_sq).clamp_min(0.0))
-    left = _det(rpx, rpy, wx, wy) > 0.0
+    # Left leg (det(relativePosition, w) > 0): ((rpx leg - rpy comb), (rpx comb + rpy leg)) / distSq;
+    # right leg: -((rpx leg + rpy comb), (-rpx comb + rpy leg)) / distSq. With s = +-1 (exact, no select):
+    s = (_det(rpx, rpy, wx, wy) > 0.0).to(dtype) * 2.0 - 1.0
     inv_d = 1.0 / d_sq
-    l_dx = (rpx * leg - rpy * comb) * inv_d
-    l_dy = (rpx * comb + rpy * leg) * inv_d
-    r_dx = -(rpx * leg + rpy * comb) * inv_d
-    r_dy = -(-rpx * comb + rpy * leg) * inv_d
-    leg_dx = torch.where(left, l_dx, r_dx)
-    leg_dy = torch.where(left, l_dy, r_dy)
+    leg_dx = (s * (rpx * leg) - rpy * comb) * inv_d
+    leg_dy = (rpx * comb + s * (rpy * leg)) * inv_d
     proj = rvx * leg_dx + rvy * leg_dy
     leg_ux, leg_uy = proj * leg_dx - rvx, proj * leg_dy - rvy
-    # Collision: cut-off circle of time timeStep.
-    cwx, cwy = rvx - inv_ts * rpx, rvy - inv_ts * rpy
-    cw_len = torch.sqrt(cwx * cwx + cwy * cwy)
-    inv_cw = 1.0 / cw_len
-    cux, cuy = cwx * inv_cw, cwy * inv_cw
-    col_dx, col_dy = cuy, -cux
-    col_ux, col_uy = (comb * inv_ts - cw_len) * cux, (comb * inv_ts - cw_len) * cuy
-
-    ldx = torch.where(collision, col_dx, torch.where(cutoff, cut_dx, leg_dx))
-    ldy = torch.where(collision, col_dy, torch.where(cutoff, cut_dy, leg_dy))
-    ux = torch.where(collision, col_ux, torch.where(cutoff, cut_ux, leg_ux))
-    uy = torch.where(collision, col_uy, torch.where(cutoff, cut_uy, leg_uy))
+    ldx = torch.where(cutoff, cut_dx, leg_dx)
+    ldy = torch.where(cutoff, cut_dy, leg_dy)
+    ux = torch.where(cutoff, cut_ux, leg_ux)
+    uy = torch.where(cutoff, cut_uy, leg_uy)
+    # Collision (rare): cut-off circle of time timeStep, computed only where it applies.
+    col = (collision & active).view(-1).nonzero().squeeze(1)
+    if col.numel():
+        c_rvx, c_rvy, c_rpx, c_rpy, c_comb = (t.reshape(-1).index_select(0, col) for t in (rvx, rvy, rpx, rpy, comb))
+        cwx, cwy = c_rvx - inv_ts * c_rpx, c_rvy - inv_ts * c_rpy
+        cw_len = torch.sqrt(cwx * cwx + cwy * cwy)
+        inv_cw = 1.0 / cw_len
+        cux, cuy = cwx * inv_cw, cwy * inv_cw
+        col_len = c_comb * inv_ts - cw_len
+        for t, v in ((ldx, cuy), (ldy, -cux), (ux, col_len * cux), (uy, col_len * cuy)):
+            t.view(-1).index_copy_(0, col, v)
     lpx, lpy = svx + 0.5 * ux, svy + 0.5 * uy
-    zero = torch.zeros((), dtype=dtype, device=dev)
-    ldx, ldy = torch.where(active, ldx, zero), torch.where(active, ldy, zero)
-    lpx, lpy = torch.where(active, lpx, zero), torch.where(active, lpy, zero)
+    lines = torch.stack([lpx, lpy, ldx, ldy])  # [4, S * Q, L]
+    inactive = ~active
+    if bool(inactive.any()):
+        lines[:, inactive] = 0.0  # inactive lines: all zero
 
-    # The linear programs, over the real agents only, flattened to [G].
-    flat = qmask.reshape(-1).nonzero().squeeze(1)
-    G = flat.numel()
-    fl = lambda t: t.reshape(S * Q, *t.shape[2:])[flat]  # noqa: E731
-    px_, py_, dx_, dy_, act_ = fl(lpx), fl(lpy), fl(ldx), fl(ldy), fl(active)
-    rad = max_speed[:, :Q].reshape(-1)[flat]
-    ox, oy = pref_vel[:, :Q, 0].reshape(-1)[flat], pref_vel[:, :Q, 1].reshape(-1)[flat]
-    fail, rx, ry = _lp2(px_, py_, dx_, dy_, act_, rad, ox, oy, False)
-    n_lines = act_.sum(1)
+    # The linear programs, over the real agents only ([G]).
+    rad = max_speed[:, :Q].reshape(-1)
+    pvx, pvy = pref_vel[:, :Q, 0].reshape(-1), pref_vel[:, :Q, 1].reshape(-1)
+    n_lines = active.sum(1)
+    act_all, n_all = active, n_lines
+    flat = None
+    if not bool(qmask.all()):
+        flat = qmask.reshape(-1).nonzero().squeeze(1)
+        lines, active = lines.index_select(1, flat), active.index_select(0, flat)
+        rad, pvx, pvy, n_lines = (t.index_select(0, flat) for t in (rad, pvx, pvy, n_lines))
+    fail, res = _lp2(lines, rad, pvx, pvy, False)
     need3 = fail < n_lines
     if bool(need3.any()):
         g = need3.nonzero().squeeze(1)
-        nx, ny = _lp3(px_[g], py_[g], dx_[g], dy_[g], act_[g], fail[g], rad[g], rx[g], ry[g])
-        rx, ry = rx.clone(), ry.clone()
-        rx[g], ry[g] = nx, ny
+        res.index_copy_(1, g, _lp3(lines.index_select(1, g), active.index_select(0, g), fail[g], rad[g], res.index_select(1, g)))
 
-    out = torch.zeros(S * Q, 2, dtype=dtype, device=dev)
-    out[flat, 0], out[flat, 1] = rx, ry
-    out = out.reshape(S, Q, 2)
+    if flat is None:
+        out, lp3 = res.t().reshape(S, Q, 2), need3
+    else:
+        out = torch.zeros(S * Q, 2, dtype=dtype, device=dev)
+        out[flat] = res.t()
+        out = out.view(S, Q, 2)
+        lp3 = torch.zeros(S * Q, dtype=torch.bool, device=dev)
+        lp3[flat] = need3
     if not return_info:
         return out
-    lp3 = torch.zeros(S * Q, dtype=torch.bool, device=dev)
-    lp3[flat] = need3
     info = OrcaInfo(
-        num_lines=active.sum(-1),
-        collision=(collision & active).any(-1),
-        lp3=lp3.reshape(S, Q),
+        num_lines=n_all.view(S, Q),
+        collision=(collision & act_all).any(1).view(S, Q),
+        lp3=lp3.view(S, Q),
     )
     return out, info
 
