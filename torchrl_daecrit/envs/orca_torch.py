@@ -88,8 +88,8 @@ def _lp2(lines, radius, ox, oy, dir_opt: bool):
     sq = torch.sqrt(disc.clamp_min(0.0))
     t_left0 = torch.where(disc >= 0.0, -dot - sq, inf)
     sel = (o_x * dx + o_y * dy > 0.0).to(dtype) if dir_opt else dx * (o_x - px) + dy * (o_y - py)
-    local = torch.stack([t_left0, -dot + sq, sel], 1).permute(2, 1, 0).unsqueeze(3).unbind(0)  # per line [3, P, 1]
-    cols = [t.t().unbind(0) for t in (px, py, dx, dy)]  # per line [P]
+    local = torch.stack([t_left0, -dot + sq, sel]).permute(2, 0, 1).unsqueeze(3).contiguous().unbind(0)  # per line [3, P, 1]
+    cols = [t.t().contiguous().unbind(0) for t in (px, py, dx, dy)]  # per line [P]
     rx, ry = r[0], r[1]  # views: r is updated in place
     running = None  # [P] bool, problems not yet failed (None: all)
     for i in range(L):
@@ -100,12 +100,14 @@ def _lp2(lines, radius, ox, oy, dir_opt: bool):
         if g.numel() == 0:
             continue
         sub = lines.index_select(1, g)  # [4, g, L]
-        pnx, pny, dnx, dny = sub[:, :, i : i + 1]  # [g, 1]
+        line_n = sub[:, :, i : i + 1]  # [4, g, 1]
+        _, _, dnx, dny = line_n
         t_left, t_right, sel_g = local[i].index_select(1, g)
         if i > 0:
-            pjx, pjy, djx, djy = sub[:, :, :i]
+            _, _, djx, djy = sub[:, :, :i]
+            dpx, dpy = line_n[:2] - sub[:2, :, :i]  # lines[lineNo].point - lines[j].point
             denom = dnx * djy - dny * djx  # det(lines[lineNo].direction, lines[j].direction)
-            numer = djx * (pny - pjy) - djy * (pnx - pjx)  # det(lines[j].direction, lines[lineNo].point - lines[j].point)
+            numer = djx * dpy - djy * dpx  # det(lines[j].direction, lines[lineNo].point - lines[j].point)
             t = numer / denom
             # Bounds on the right where denominator > RVO_EPSILON, on the left where < -RVO_EPSILON;
             # |denominator| <= RVO_EPSILON is parallel: fails (tRight = -inf) on a negative numerator.
@@ -119,7 +121,7 @@ def _lp2(lines, radius, ox, oy, dir_opt: bool):
             t_sel = torch.where(sel_g > 0.0, t_right, t_left)
         else:  # t < tLeft: tLeft, t > tRight: tRight (where it succeeds, tLeft <= tRight)
             t_sel = torch.clamp(sel_g, t_left, t_right)
-        new = torch.cat([pnx + t_sel * dnx, pny + t_sel * dny], 1).t()
+        new = (line_n[:2] + t_sel * line_n[2:]).view(2, -1)  # point + t * direction
         ok = (t_left <= t_right).squeeze(1)
         if running is None:
             if bool(ok.all()):
