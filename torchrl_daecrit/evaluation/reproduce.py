@@ -98,10 +98,14 @@ TEAM_TRAINED = (("none", "Crit-LSTM (team)"), ("dae", "Crit-LSTM (team) + DAE"),
 #: with sensing noise behind the robust tracker (``recipes/crit_lstm_lidar_robust.yaml`` then ``crit_lstm_lidar_robust_long.yaml``) beside the shipped one.
 SENSING_PRESETS = ("ideal", "lidar", "radar", "broadcast")
 SENSING_PLANNER = "crit_lstm_sensing.pt"
+#: ... trained further with the six training attacks in the loop (``recipes/crit_lstm_sensing_attacks.yaml``).
+SENSING_ATTACKS_PLANNER = "crit_lstm_sensing_attacks.pt"
 #: (planner weights file or None for the shipped Crit-LSTM, defense, method label)
 SENSING_METHODS = ((None, "none", "Crit-LSTM"), (None, "robust", "Crit-LSTM + robust"),
                    (SENSING_PLANNER, "none", "Crit-LSTM (sensing)"),
-                   (SENSING_PLANNER, "robust", "Crit-LSTM (sensing) + robust"), (None, "dae", "DAE-Crit-LSTM (PRIVILEGED oracle)"))
+                   (SENSING_PLANNER, "robust", "Crit-LSTM (sensing) + robust"),
+                   (SENSING_ATTACKS_PLANNER, "robust", "Crit-LSTM (sensing+attacks) + robust"),
+                   (None, "dae", "DAE-Crit-LSTM (PRIVILEGED oracle)"))
 
 
 #: A defense folder's optional fitted Kalman model (``--defense-dir``), used instead of ``ssr.pt``.
@@ -429,7 +433,9 @@ _TABLE_NOTES = {
                 "DAE-Crit-LSTM with history 'oracle' is PRIVILEGED: its DAE is handed the true previous state "
                 "(the paper's setting), which no robot under sensing noise has.",
                 "Crit-LSTM (sensing): the Crit-LSTM fine-tuned with sensing noise behind the robust tracker "
-                "(recipes/crit_lstm_lidar_robust.yaml, then crit_lstm_lidar_robust_long.yaml; docs/results.md)."],
+                "(recipes/crit_lstm_lidar_robust.yaml, then crit_lstm_lidar_robust_long.yaml; docs/results.md); "
+                "(sensing+attacks): that planner trained further with the six training attacks in the loop "
+                "(recipes/crit_lstm_sensing_attacks.yaml; the held-out attacks never)."],
 }
 
 
