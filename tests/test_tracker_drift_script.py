@@ -1,0 +1,25 @@
+"""scripts/measure_tracker_drift.py: the robust tracker's error against time under an attack."""
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+SCRIPT = Path(__file__).resolve().parents[1] / "scripts" / "measure_tracker_drift.py"
+
+
+def test_exact_velocities_do_not_drift_and_noisy_ones_do(tmp_path):
+    out = tmp_path / "drift.json"
+    proc = subprocess.run([sys.executable, str(SCRIPT), "--presets", "ideal", "radar", "--batch", "6", "--steps", "8",
+                           "--json", str(out)], capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stderr
+    res = {r["preset"]: r["per_step"] for r in json.loads(out.read_text())["results"]}
+    ideal = [row["mean_m"] for row in res["ideal"] if row["mean_m"] is not None]
+    radar = [row["mean_m"] for row in res["radar"] if row["mean_m"] is not None]
+    assert ideal and max(ideal) < 1e-4  # exact velocities: dead reckoning is exact
+    assert radar and min(radar) > 0.01  # noisy velocities: the estimate is off
+    assert "ideal" in proc.stdout and "radar" in proc.stdout
+
+
+def test_bad_sizes_are_a_clear_error():
+    proc = subprocess.run([sys.executable, str(SCRIPT), "--batch", "0"], capture_output=True, text=True, timeout=120)
+    assert proc.returncode != 0 and "--batch 0" in proc.stderr
