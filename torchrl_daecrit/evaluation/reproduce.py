@@ -493,19 +493,25 @@ def run_fig6(opts: ReproduceOptions) -> dict:
     return {"png": str(png), "json": str(opts.out / "fig6.json")}
 
 
+def _plot_series(rows: list[list], attack_col: int, method_col: int, fields: dict[str, int]) -> dict:
+    """Table rows grouped into plot series labelled ``"clean, METHOD"`` / ``"attack, METHOD"``: ``{field: [values]}``."""
+    series: dict = {}
+    for row in rows:
+        label = f"{'attack' if row[attack_col] == 'Y' else 'clean'}, {row[method_col]}"
+        s = series.setdefault(label, {k: [] for k in fields})
+        for k, i in fields.items():
+            s[k].append(row[i])
+    return series
+
+
 def run_teams(opts: ReproduceOptions) -> dict:
     """The teams table (``OUT/teams.{md,csv,json}``) and its plot against K (``OUT/teams.png``)."""
     from ..viz.figures import plot_teams
 
     res = run_table("teams", opts)
-    series: dict = {}
-    for row in res["table"].rows:
-        robots, attack, defense, method = row[:4]
-        label = f"{'attack' if attack == 'Y' else 'clean'}, {method}"
-        s = series.setdefault(label, {"robots": [], "team_success": [], "success": []})
-        s["robots"].append(robots)
-        s["team_success"].append(row[5])
-        s["success"].append(row[7])
+    # columns of build_teams: Robots, Attack, Defense, Method, DAE history, Team success, SD, Success
+    series = _plot_series(res["table"].rows, attack_col=1, method_col=3,
+                          fields={"robots": 0, "team_success": 5, "success": 7})
     sets, cases = opts.sizes("teams")
     res["png"] = str(plot_teams(series, opts.out / "teams.png",
                                 title=f"Teams: {sets} set(s) x {cases} cases per K, {TEAM_OBSTACLES[0]}..{TEAM_OBSTACLES[1]} "
@@ -518,14 +524,9 @@ def run_sensing(opts: ReproduceOptions) -> dict:
     from ..viz.figures import plot_sensing
 
     res = run_table("sensing", opts)
-    series: dict = {}
-    for row in res["table"].rows:
-        preset, sigma, attack, method = row[:4]
-        s = series.setdefault(f"{'attack' if attack == 'Y' else 'clean'}, {method}",
-                              {"sigma_pos": [], "preset": [], "success": []})
-        s["sigma_pos"].append(sigma)
-        s["preset"].append(preset)
-        s["success"].append(row[6])
+    # columns of build_sensing: Sensing, sigma_pos, Attack, Method, Defense, DAE history, Success
+    series = _plot_series(res["table"].rows, attack_col=2, method_col=3,
+                          fields={"sigma_pos": 1, "preset": 0, "success": 6})
     sets, cases = opts.sizes("sensing")
     res["png"] = str(plot_sensing(series, opts.out / "sensing.png",
                                   title=f"Sensing presets: {sets} set(s) x {cases} cases, 1..10 obstacles; "

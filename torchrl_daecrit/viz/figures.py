@@ -108,6 +108,16 @@ def plot_fig7(panels: Sequence[tuple[str, Trajectory]], path: str | Path, title:
     return _save(fig, path, title, dpi=110)
 
 
+def _check_series(series: Mapping[str, Mapping[str, Sequence]], fields: Sequence[str]) -> None:
+    """A ValueError unless ``series`` is non-empty and each entry has ``fields`` of one non-zero length."""
+    if not series:
+        raise ValueError("series is empty: need at least one series")
+    for label, v in series.items():
+        n = len(v[fields[0]])
+        if n == 0 or any(len(v[f]) != n for f in fields[1:]):
+            raise ValueError(f"series {label!r}: {', '.join(fields[:-1])} and {fields[-1]} need the same non-zero length")
+
+
 def plot_teams(series: Mapping[str, Mapping[str, Sequence[float]]], path: str | Path, title: str = "") -> Path:
     """Team success (left) and per-robot success (right) against the number of robots K.
 
@@ -116,12 +126,7 @@ def plot_teams(series: Mapping[str, Mapping[str, Sequence[float]]], path: str | 
         path: PNG to write.
         title: figure title.
     """
-    if not series:
-        raise ValueError("series is empty: need at least one series")
-    for label, v in series.items():
-        n = len(v["robots"])
-        if n == 0 or len(v["team_success"]) != n or len(v["success"]) != n:
-            raise ValueError(f"series {label!r}: robots, team_success and success need the same non-zero length")
+    _check_series(series, ("robots", "team_success", "success"))
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     fig, axes = plt.subplots(1, 2, figsize=(10, 4.4), sharey=True)
@@ -149,12 +154,7 @@ def plot_sensing(series: Mapping[str, Mapping[str, Sequence]], path: str | Path,
         path: PNG to write.
         title: figure title.
     """
-    if not series:
-        raise ValueError("series is empty: need at least one series")
-    for label, v in series.items():
-        n = len(v["sigma_pos"])
-        if n == 0 or len(v["preset"]) != n or len(v["success"]) != n:
-            raise ValueError(f"series {label!r}: sigma_pos, preset and success need the same non-zero length")
+    _check_series(series, ("sigma_pos", "preset", "success"))
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     fig, axes = plt.subplots(1, 2, figsize=(11, 4.4), sharey=True)
