@@ -560,8 +560,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--quiet", action="store_true", help="no progress bars")
     p.set_defaults(func=cmd_train)
 
-    p = sub.add_parser("reproduce", help="the paper's Tables I-IV and Figs. 6-7 (Markdown, CSV, PNG)")
-    p.add_argument("experiment", choices=EXPERIMENTS, help="a table or figure of the paper, or all of them")
+    p = sub.add_parser("reproduce", help="the paper's Tables I-IV and Figs. 6-7, plus teams and sensing (Markdown, CSV, PNG)")
+    p.add_argument("experiment", choices=EXPERIMENTS, help="a table or figure of the paper; teams (Algorithm 2, docs/teams.md) or sensing (the sensing presets, docs/sensing.md), beyond the paper; all = every experiment of the paper")
     p.add_argument("--quick", action="store_true", help="few sets and cases (minutes); the outputs state the sizes")
     p.add_argument("--out", required=True, help="output folder (per-cell results under OUT/cells/ are reused)")
     p.add_argument("--checkpoint-dir", default=None, help="folder of the planner weights (default: checkpoints/)")
