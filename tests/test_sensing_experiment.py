@@ -19,14 +19,14 @@ TINY = ROOT / "recipes" / "tiny.yaml"
 
 def test_sensing_rows_cover_presets_attacks_and_methods():
     rows = R.experiment_rows("sensing", R.ReproduceOptions(out=Path("/nonexistent")))
-    assert len(rows) == len(R.SENSING_PRESETS) * 2 * len(R.SENSING_METHODS) == 48
+    assert len(rows) == len(R.SENSING_PRESETS) * 2 * len(R.SENSING_METHODS) == 56
     assert all(r["config"]["obstacles"] == (1, 10) and (r["config"]["sets"], r["config"]["cases"]) == (10, 200)
                for r in rows)
     # ideal rows carry no sensing key (the paper's exact observations, the same cells as Table I's)
     assert all("sensing" not in r["config"] for r in rows if r["labels"]["sensing"] == "ideal")
     assert all(r["config"]["sensing"] == r["labels"]["sensing"] for r in rows if r["labels"]["sensing"] != "ideal")
     attacked = [r for r in rows if r["labels"]["attack"] == "Y"]
-    assert len(attacked) == 24 and all(r["config"][k] == v for r in attacked for k, v in R.TABLE1_ATTACK.items())
+    assert len(attacked) == 28 and all(r["config"][k] == v for r in attacked for k, v in R.TABLE1_ATTACK.items())
     assert not any("attack" in r["config"] for r in rows if r["labels"]["attack"] == "N")
     lidar = {r["labels"]["method"]: r["config"] for r in rows if r["labels"]["sensing"] == "lidar" and r["labels"]["attack"] == "N"}
     noise = [c for m, c in lidar.items() if "(sensing)" in m]
@@ -35,7 +35,8 @@ def test_sensing_rows_cover_presets_attacks_and_methods():
     robust = [c for c in lidar.values() if c.get("defense") == "robust"]
     assert len(robust) == 3 and all(c["defense_checkpoint"].endswith("robust.pt") for c in robust)
     dae = [c for m, c in lidar.items() if c.get("defense") == "dae"]
-    assert len(dae) == 1 and dae[0]["dae_history"] == "oracle" and dae[0]["checkpoint"].endswith("dae_crit_lstm.pt")
+    assert len(dae) == 2 and all(c["dae_history"] == "oracle" and c["defense_checkpoint"].endswith("dae.pt") for c in dae)
+    assert sorted(Path(c["checkpoint"]).name for c in dae) == ["dae_crit_lstm.pt", R.DAE_SENSING_PLANNER]
     assert all("PRIVILEGED" in m for m, c in lidar.items() if c.get("defense") == "dae")
     assert "sensing" in R.EXPERIMENTS and "sensing" not in R.ALL_ORDER and R.QUICK_SIZES["sensing"] == (1, 10)
 
@@ -73,7 +74,7 @@ def test_reproduce_sensing_runs_end_to_end(tmp_path, monkeypatch):
     done = R.reproduce("sensing", opts)["sensing"]
     assert Path(done["png"]).read_bytes()[:4] == b"\x89PNG" and Path(done["markdown"]).is_file()
     rows = done["table"].rows
-    assert [r[0] for r in rows] == ["ideal"] * 12 + ["lidar"] * 12 and all(0.0 <= r[6] <= 1.0 for r in rows)
+    assert [r[0] for r in rows] == ["ideal"] * 14 + ["lidar"] * 14 and all(0.0 <= r[6] <= 1.0 for r in rows)
     md = Path(done["markdown"]).read_text()
     assert "PRIVILEGED" in md and R.SENSING_PLANNER in md
     # the shipped noise-trained planner names its training sensing and defense in the notes

@@ -100,12 +100,15 @@ SENSING_PRESETS = ("ideal", "lidar", "radar", "broadcast")
 SENSING_PLANNER = "crit_lstm_sensing.pt"
 #: ... trained further with the six training attacks in the loop (``recipes/crit_lstm_sensing_attacks.yaml``).
 SENSING_ATTACKS_PLANNER = "crit_lstm_sensing_attacks.pt"
+#: The DAE-Crit-LSTM fine-tuned with lidar noise in the loop (``recipes/dae_crit_lstm_sensing.yaml``).
+DAE_SENSING_PLANNER = "dae_crit_lstm_sensing.pt"
 #: (planner weights file or None for the shipped Crit-LSTM, defense, method label)
 SENSING_METHODS = ((None, "none", "Crit-LSTM"), (None, "robust", "Crit-LSTM + robust"),
                    (SENSING_PLANNER, "none", "Crit-LSTM (sensing)"),
                    (SENSING_PLANNER, "robust", "Crit-LSTM (sensing) + robust"),
                    (SENSING_ATTACKS_PLANNER, "robust", "Crit-LSTM (sensing+attacks) + robust"),
-                   (None, "dae", "DAE-Crit-LSTM (PRIVILEGED oracle)"))
+                   (None, "dae", "DAE-Crit-LSTM (PRIVILEGED oracle)"),
+                   (DAE_SENSING_PLANNER, "dae", "DAE-Crit-LSTM (sensing, PRIVILEGED oracle)"))
 
 
 #: A defense folder's optional fitted Kalman model (``--defense-dir``), used instead of ``ssr.pt``.
@@ -435,7 +438,8 @@ _TABLE_NOTES = {
                 "Crit-LSTM (sensing): the Crit-LSTM fine-tuned with sensing noise behind the robust tracker "
                 "(recipes/crit_lstm_lidar_robust.yaml, then crit_lstm_lidar_robust_long.yaml; docs/results.md); "
                 "(sensing+attacks): that planner trained further with the six training attacks in the loop "
-                "(recipes/crit_lstm_sensing_attacks.yaml; the held-out attacks never)."],
+                "(recipes/crit_lstm_sensing_attacks.yaml; the held-out attacks never). DAE-Crit-LSTM (sensing): "
+                "the DAE-Crit-LSTM fine-tuned with lidar noise behind its oracle DAE (recipes/dae_crit_lstm_sensing.yaml)."],
 }
 
 
