@@ -1,9 +1,9 @@
 # Table II's protocol (1..15 obstacles, every obstacle attacked from step 1 with Table II's parameters,
-# test seed 0; here 5 sets x 200 cases, the paper's 15 with `sets: 15`, which reuses these cells) under the realistic sensing presets, for the deployable
+# test seed 0, 15 sets x 200 cases) under the realistic sensing presets, for the deployable
 # pipeline: the robust tracker in front of the Crit-LSTM trained behind it with sensing noise and the
 # training attacks (checkpoints/crit_lstm_sensing_attacks.pt). The undefended clean reference of each
 # preset: daecrit evaluate --planner crit_lstm --checkpoint checkpoints/crit_lstm_sensing_attacks.pt
-#   --sensing P --obstacles 1-15 --sets 5 --cases 200 --seed 0.
+#   --sensing P --obstacles 1-15 --sets 15 --cases 200 --seed 0.
 #   daecrit sweep recipes/sweeps/table2_sensing.yaml --out out/table2_sensing --executor processes --workers 2
 name: table2_sensing
 planners:
@@ -19,6 +19,6 @@ attacks:
   - {name: physical_removal, label: physical_removal}
 obstacles: [1-15]
 seeds: [0]
-sets: 5
+sets: 15
 cases: 200
 sensing: [lidar, radar, broadcast]
