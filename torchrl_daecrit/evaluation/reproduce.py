@@ -349,13 +349,13 @@ def _trained_with(path: str) -> str:
     d = cfg.get("defense")
     meta = payload.get("meta") or {}
     sensing = meta.get("sensing", "ideal")
-    with_sensing = "" if sensing == "ideal" else f", sensing {sensing!r}"
+    loop = "" if sensing == "ideal" else f", sensing {sensing!r}"  # what else the training loop had
     if meta.get("attack"):
-        with_sensing += f", attacks {meta['attack'].get('names')!r} in the loop"
+        loop += f", attacks {meta['attack'].get('names')!r} in the loop"
     if not d or d.get("name", "none") == "none":
-        return "trained without a defense" + with_sensing
+        return "trained without a defense" + loop
     history = f" (history {d['history']!r})" if d.get("name") == "dae" and d.get("history") else ""
-    return f"trained with defense {d.get('name')!r}{history}{with_sensing}"
+    return f"trained with defense {d.get('name')!r}{history}{loop}"
 
 
 def file_notes(rows: list[dict]) -> list[str]:

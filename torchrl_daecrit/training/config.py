@@ -222,17 +222,18 @@ def _walk(cfg: dict, defaults: dict, prefix: str = ""):
 
 def _check_training_attacks(value: Any) -> Any:
     """``attack.names``: ``"none"``, a training attack name, or a non-empty list of them (no held-out attack)."""
-    from ..attacks import ATTACKS, HELD_OUT
+    from ..attacks import ATTACKS, HELD_OUT, TRAINING_ATTACKS
 
     items = value if isinstance(value, list) else [value]
     if not items or not all(isinstance(n, str) for n in items):
         raise ConfigError(f"config key 'attack.names'={value!r} must be an attack name or a non-empty list of them")
+    valid = ", ".join(sorted(TRAINING_ATTACKS))
     for n in items:
         if n not in ATTACKS:
-            raise ConfigError(f"config key 'attack.names': unknown attack {n!r}; valid: {', '.join(sorted(set(ATTACKS) - HELD_OUT))}")
+            raise ConfigError(f"config key 'attack.names': unknown attack {n!r}; valid: {valid}")
         if n in HELD_OUT:
             raise ConfigError(f"config key 'attack.names': attack {n!r} is held out from training (evaluation only); "
-                              f"training attacks: {', '.join(sorted(set(ATTACKS) - HELD_OUT))}")
+                              f"training attacks: {valid}")
     return list(value) if isinstance(value, list) else value
 
 
