@@ -129,6 +129,9 @@ def _add_eval_flags(p: argparse.ArgumentParser) -> None:
     p.add_argument("--obstacles", default="1-10", help="LO-HI obstacle count per case (or N)")
     p.add_argument("--scenario", default="circle_crossing", choices=SCENARIOS, help="the scene layout")
     p.add_argument("--robots", type=_int_flag(MAX_ROBOTS), default=1, help="learned robots per scene (Algorithm 2)")
+    p.add_argument("--shared-intent", action="store_true",
+                   help="teams: the robots decide in index order, each seeing the earlier robots' chosen velocities "
+                        "(communication, not ground truth; docs/teams.md) (default: all decide at once)")
     p.add_argument("--sets", type=_int_flag(MAX_SETS), default=1, help="seeded test sets")
     p.add_argument("--cases", type=_int_flag(MAX_CASES), default=200, help="cases per set")
     p.add_argument("--seed", type=_int_flag(MAX_SEED), default=0, help="test-set seed")
@@ -177,6 +180,7 @@ def _eval_config(args):
         per_case=getattr(args, "per_case", False),
         sensing=args.sensing,
         lookahead=getattr(args, "lookahead", "received"),
+        shared_intent=getattr(args, "shared_intent", False),
     )
 
 

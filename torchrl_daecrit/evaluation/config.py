@@ -142,6 +142,9 @@ class EvalConfig:
     ``lookahead`` is the planner's lookahead mode (``planning.lookahead.LOOKAHEAD_MODES``):
     ``"received"`` (default, deployable) or a PRIVILEGED mode that reads ground truth
     (docs/planner.md "Lookahead modes"); ``to_dict`` omits it when it is the default.
+    ``shared_intent`` makes a team's robots decide in priority order, each seeing the earlier
+    ones' chosen velocities (``planning.intent.SharedIntentPolicy``, docs/teams.md); omitted
+    from ``to_dict`` when False.
     """
 
     planner: str = "orca"
@@ -170,6 +173,7 @@ class EvalConfig:
     extra: dict = field(default_factory=dict)
     sensing: Any = "ideal"
     lookahead: str = "received"
+    shared_intent: bool = False
 
     def __post_init__(self):
         self.validate()
@@ -211,6 +215,12 @@ class EvalConfig:
                 )
         _bool("robot_visible", self.robot_visible)
         _bool("per_case", self.per_case)
+        _bool("shared_intent", self.shared_intent)
+        if self.shared_intent and self.planner == "orca":
+            raise ConfigError("shared_intent=True is not used by planner 'orca'; only the learned planners "
+                              f"({', '.join(PLANNERS[1:])}) share their chosen actions")
+        if self.shared_intent and self.lookahead != "received":
+            raise ConfigError(f"shared_intent=True needs lookahead='received', got lookahead={self.lookahead!r}")
         self.attack_options = _options("attack_options", self.attack_options, _ATTACK_FIELD_KEYS)
         delorean = {"attack_start": "attack_start", "attack_end": "attack_end"} if self.defense == "delorean" else {}
         self.defense_options = _options("defense_options", self.defense_options, {**_DEFENSE_FIELD_KEYS, **delorean})
@@ -264,4 +274,6 @@ class EvalConfig:
             del d["sensing"]
         if d["lookahead"] == "received":  # the default: cell keys and results stay as they were
             del d["lookahead"]
+        if not d["shared_intent"]:
+            del d["shared_intent"]
         return d

@@ -6,7 +6,8 @@ CrowdNav's test.py). Learned planners (``crit_lstm``, ``lstm_rl``, ``sarl``,
 if given, else the shipped ``checkpoints/<planner>.pt`` (``dae_<planner>.pt`` with
 ``--defense dae``; found by :mod:`torchrl_daecrit.resources`, in a checkout or an
 installed wheel alike), and act with the one-step lookahead in ``cfg.lookahead`` mode
-(``received`` by default; the others are PRIVILEGED, docs/planner.md).
+(``received`` by default; the others are PRIVILEGED, docs/planner.md); with
+``cfg.shared_intent`` a team decides in priority order (``planning.intent``, docs/teams.md).
 """
 from __future__ import annotations
 
@@ -64,4 +65,9 @@ def make_planner(cfg: EvalConfig):
     value_net, payload = load_planner(path)
     if payload["config"]["net"] != cfg.planner:
         raise ConfigError(f"checkpoint {str(path)!r} holds a {payload['config']['net']!r} net, not --planner {cfg.planner!r}")
-    return LookaheadPolicy(value_net, lookahead=cfg.lookahead), "discrete"
+    policy = LookaheadPolicy(value_net, lookahead=cfg.lookahead)
+    if cfg.shared_intent:
+        from ..planning.intent import SharedIntentPolicy
+
+        return SharedIntentPolicy(policy), "discrete"
+    return policy, "discrete"

@@ -1,0 +1,110 @@
+"""planning.intent.SharedIntentPolicy: teams decide in priority order with broadcast intents (docs/teams.md)."""
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+import torch
+
+from torchrl_daecrit import keys as K
+from torchrl_daecrit.envs.crowd import CrowdNavEnv
+from torchrl_daecrit.errors import ConfigError
+from torchrl_daecrit.evaluation.config import EvalConfig
+from torchrl_daecrit.evaluation.planners import make_planner
+from torchrl_daecrit.evaluation.protocol import evaluate_set
+from torchrl_daecrit.models.checkpoints import load_planner
+from torchrl_daecrit.planning import LookaheadPolicy
+from torchrl_daecrit.planning.intent import SharedIntentPolicy
+
+ROOT = Path(__file__).resolve().parents[1]
+TEAM = str(ROOT / "checkpoints" / "crit_lstm_team.pt")
+
+
+def _policy():
+    return LookaheadPolicy(load_planner(TEAM)[0])
+
+
+def _team_state(robots: int, batch: int = 6, seed: int = 3):
+    env = CrowdNavEnv(batch_size=batch, num_robots=robots, obstacles=(1, 3), seed=seed, action_mode="discrete")
+    td = env.reset()
+    for _ in range(4):  # a few random steps, so that the velocities are not all zero
+        shape = (batch, robots) if robots > 1 else (batch,)
+        td["action"] = torch.randint(81, shape, generator=torch.Generator().manual_seed(seed))
+        td = env.step(td)["next"]
+    return env, td
+
+
+def test_view_rows_of_the_other_robots_are_in_index_order():
+    env, td = _team_state(3)
+    pos, rs = td[K.OBS_POS], td[K.ROBOT_STATE]
+    for i in range(3):
+        others = [j for j in range(3) if j != i]
+        for row, j in enumerate(others):
+            torch.testing.assert_close(pos[:, i, row], rs[:, j, K.RS_PX : K.RS_PY + 1])
+
+
+def test_one_robot_acts_as_the_wrapped_policy():
+    _, td = _team_state(1)
+    plain = _policy()(td.clone())[K.ACTION]
+    shared = SharedIntentPolicy(_policy())(td.clone())[K.ACTION]
+    assert torch.equal(plain, shared)
+
+
+def test_later_robots_see_the_earlier_robots_chosen_velocities():
+    _, td = _team_state(3)
+    pol = _policy()
+    out = SharedIntentPolicy(pol)(td.clone())
+    plain = pol(td.clone())[K.ACTION]
+    assert torch.equal(out[K.ACTION][:, 0], plain[:, 0])  # robot 0 decides first, on what it received
+    # Robot 2 again, by hand: its rows 0 and 1 (robots 0 and 1) carry their chosen velocities.
+    rs, vel = td[K.ROBOT_STATE], td[K.OBS_VEL].clone()
+    done = (td[K.SUCCESS] | td[K.COLLISION] | td[K.TIMEOUT]).reshape(rs.shape[:2])
+    for k in (0, 1):
+        v = pol.action_velocities(rs[:, k])[torch.arange(rs.shape[0]), out[K.ACTION][:, k]]
+        vel[:, 2, k] = torch.where(done[:, k, None], torch.zeros_like(v), v)
+    q = pol.lookahead(rs[:, 2], td[K.OBS_POS][:, 2], vel[:, 2], td[K.OBS_RADIUS][:, 2], td[K.OBS_MASK][:, 2])[2]
+    expected = q.argmax(-1)
+    at_goal = (rs[:, 2, K.RS_GX : K.RS_GY + 1] - rs[:, 2, K.RS_PX : K.RS_PY + 1]).norm(dim=-1) < rs[:, 2, K.RS_RADIUS]
+    expected = torch.where(at_goal, 0, expected)
+    assert torch.equal(out[K.ACTION][:, 2], expected)
+    assert out[K.ACTION_VALUE].shape == (rs.shape[0], 3, 1) and out[K.DECISION_TIME].shape == (rs.shape[0], 3, 1)
+    # the received velocities of the input are not changed
+    torch.testing.assert_close(td[K.OBS_VEL], _team_state(3)[1][K.OBS_VEL])
+
+
+def test_a_finished_robot_broadcasts_standing_still():
+    _, td = _team_state(2)
+    td[K.SUCCESS][:, 0] = True  # robot 0 has finished: the env parks it
+    pol = _policy()
+    out = SharedIntentPolicy(pol)(td.clone())
+    vel = td[K.OBS_VEL].clone()
+    vel[:, 1, 0] = 0.0
+    q = pol.lookahead(td[K.ROBOT_STATE][:, 1], td[K.OBS_POS][:, 1], vel[:, 1], td[K.OBS_RADIUS][:, 1], td[K.OBS_MASK][:, 1])[2]
+    rs = td[K.ROBOT_STATE][:, 1]
+    at_goal = (rs[:, K.RS_GX : K.RS_GY + 1] - rs[:, K.RS_PX : K.RS_PY + 1]).norm(dim=-1) < rs[:, K.RS_RADIUS]
+    assert torch.equal(out[K.ACTION][:, 1], torch.where(at_goal, 0, q.argmax(-1)))
+
+
+def test_bad_uses_are_clear_errors():
+    with pytest.raises(TypeError, match="LookaheadPolicy"):
+        SharedIntentPolicy(torch.nn.Linear(2, 2))
+    with pytest.raises(ValueError, match="'received'"):
+        SharedIntentPolicy(LookaheadPolicy(load_planner(TEAM)[0], lookahead="true_reward"))
+    with pytest.raises(ConfigError, match="planner 'orca'"):
+        EvalConfig(planner="orca", shared_intent=True)
+    with pytest.raises(ConfigError, match="lookahead='received'"):
+        EvalConfig(planner="crit_lstm", shared_intent=True, lookahead="true_reward")
+    with pytest.raises(ConfigError, match="shared_intent"):
+        EvalConfig(planner="crit_lstm", shared_intent="yes")
+
+
+def test_evaluation_records_it_and_the_cell_key_of_the_default_is_unchanged():
+    cfg = EvalConfig(planner="crit_lstm", checkpoint=TEAM, robots=3, obstacles=(0, 2), sets=1, cases=8, seed=5,
+                     shared_intent=True)
+    assert cfg.to_dict()["shared_intent"] is True
+    assert "shared_intent" not in EvalConfig(planner="crit_lstm").to_dict()
+    assert isinstance(make_planner(cfg)[0], SharedIntentPolicy)
+    a = evaluate_set(cfg, 0)
+    b = evaluate_set(cfg, 0)
+    assert a["outcomes"] == b["outcomes"]  # deterministic
+    assert len(a["outcomes"]) == 8 and all(len(row) == 3 for row in a["outcomes"])
