@@ -108,3 +108,60 @@ def test_evaluation_records_it_and_the_cell_key_of_the_default_is_unchanged():
     b = evaluate_set(cfg, 0)
     assert a["outcomes"] == b["outcomes"]  # deterministic
     assert len(a["outcomes"]) == 8 and all(len(row) == 3 for row in a["outcomes"])
+
+
+# --------------------------------------------------------------- training with shared intent
+from torchrl_daecrit.planning.exploration import EpsilonGreedy  # noqa: E402
+from torchrl_daecrit.training.config import load_recipe  # noqa: E402
+from torchrl_daecrit.training.envs import make_behaviour_policy  # noqa: E402
+
+TINY = ROOT / "recipes" / "tiny.yaml"
+TEAM_KEYS = ["env.robots=3", "env.obstacles=[0,2]", "validation.obstacles=[0,2]"]
+
+
+def test_recipe_key_is_validated_and_picks_the_policy():
+    cfg = load_recipe(TINY, TEAM_KEYS + ["shared_intent=true"])
+    assert cfg["shared_intent"] is True and load_recipe(TINY)["shared_intent"] is False
+    with pytest.raises(ConfigError, match="'shared_intent'"):
+        load_recipe(TINY, ["shared_intent=true", "lookahead=true_reward"])
+    with pytest.raises(ConfigError, match="shared_intent"):
+        load_recipe(TINY, ["shared_intent=3"])
+    net = load_planner(TEAM)[0]
+    assert isinstance(make_behaviour_policy(net, cfg), SharedIntentPolicy)
+    assert isinstance(make_behaviour_policy(net, load_recipe(TINY)), LookaheadPolicy)
+
+
+def test_exploration_happens_before_the_broadcast():
+    _, td = _team_state(2)
+    pol = _policy()
+    explorer = EpsilonGreedy(81, 1.0, 1.0, 0, seed=0)  # every action random
+    seen = []
+    orig = pol.lookahead
+
+    def spy(state, pos, vel, *rest):
+        seen.append(vel.clone())
+        return orig(state, pos, vel, *rest)
+
+    pol.lookahead = spy
+    from torchrl.envs.utils import ExplorationType, set_exploration_type
+
+    with set_exploration_type(ExplorationType.RANDOM):
+        out = SharedIntentPolicy(pol, explorer=explorer)(td.clone())
+    a0 = out[K.ACTION][:, 0]
+    done0 = (td[K.SUCCESS] | td[K.COLLISION] | td[K.TIMEOUT]).reshape(-1, 2)[:, 0]
+    v0 = pol.action_velocities(td[K.ROBOT_STATE][:, 0])[torch.arange(a0.shape[0]), a0]
+    v0 = torch.where(done0[:, None], torch.zeros_like(v0), v0)
+    torch.testing.assert_close(seen[1][:, 0], v0.to(seen[1].dtype))  # robot 1 saw robot 0's explored action
+    greedy = SharedIntentPolicy(_policy())(td.clone())[K.ACTION]
+    assert not torch.equal(out[K.ACTION], greedy)  # eps = 1: the actions were replaced
+    with pytest.raises(TypeError, match="EpsilonGreedy"):
+        SharedIntentPolicy(_policy(), explorer=object())
+
+
+def test_tiny_team_recipe_trains_with_shared_intent(tmp_path):
+    from torchrl_daecrit.training.value_rl import ValueTrainer
+
+    cfg = load_recipe(TINY, TEAM_KEYS + ["shared_intent=true", "rl.store_timeouts=true"])
+    meta = ValueTrainer(cfg, tmp_path / "run", quiet=True).run()
+    assert meta["shared_intent"] is True and meta["episodes"] >= 16 and meta["updates"] > 0
+    assert 0.0 <= meta["final_eval"]["team_success"] <= meta["final_eval"]["success"] <= 1.0

@@ -26,10 +26,11 @@ from __future__ import annotations
 import time
 
 import torch
-from tensordict import TensorDictBase
+from tensordict import TensorDict, TensorDictBase
 from tensordict.nn import TensorDictModuleBase
 
 from .. import keys as K
+from .exploration import EpsilonGreedy
 from .lookahead import LookaheadPolicy
 
 __all__ = ["SharedIntentPolicy"]
@@ -47,15 +48,21 @@ class SharedIntentPolicy(TensorDictModuleBase):
     Args:
         policy: the :class:`LookaheadPolicy` every robot runs (the deployable
             ``"received"`` lookahead; the PRIVILEGED modes are single-robot only).
+        explorer: optional :class:`~.exploration.EpsilonGreedy` (training): applied to each
+            robot's action inside the priority loop, before it is broadcast, so that the
+            intent the later robots see is the action taken.
     """
 
-    def __init__(self, policy: LookaheadPolicy):
+    def __init__(self, policy: LookaheadPolicy, explorer: EpsilonGreedy | None = None):
         super().__init__()
         if not isinstance(policy, LookaheadPolicy):
             raise TypeError(f"SharedIntentPolicy wraps a LookaheadPolicy, got {type(policy).__name__}")
         if policy.lookahead_mode != "received":
             raise ValueError(f"SharedIntentPolicy needs the 'received' lookahead, got {policy.lookahead_mode!r}")
+        if explorer is not None and not isinstance(explorer, EpsilonGreedy):
+            raise TypeError(f"explorer must be an EpsilonGreedy or None, got {type(explorer).__name__}")
         self.policy = policy
+        self.explorer = explorer
         self.in_keys = list(policy.in_keys)
         self.out_keys = list(policy.out_keys)
 
@@ -63,7 +70,8 @@ class SharedIntentPolicy(TensorDictModuleBase):
         start = time.perf_counter()
         rs = tensordict.get(K.ROBOT_STATE)
         if rs.dim() < 3:  # a single-robot env's rows ([B, 9], no robot dim): nobody to share with
-            return self.policy(tensordict)
+            out = self.policy(tensordict)
+            return out if self.explorer is None else self.explorer(out)
         lead, Kr = rs.shape[:-2], rs.shape[-2]
         pos, rad, mask = (tensordict.get(k) for k in (K.OBS_POS, K.OBS_RADIUS, K.OBS_MASK))
         vel = tensordict.get(K.OBS_VEL).clone()
@@ -83,6 +91,8 @@ class SharedIntentPolicy(TensorDictModuleBase):
                 if pol.include_stop:  # the wrapped policy's at-goal rule
                     to_goal = state[..., K.RS_GX : K.RS_GY + 1] - state[..., K.RS_PX : K.RS_PY + 1]
                     a = torch.where(torch.linalg.vector_norm(to_goal, dim=-1) < state[..., K.RS_RADIUS], 0, a)
+                if self.explorer is not None:
+                    a = self.explorer(TensorDict({K.ACTION: a}, batch_size=a.shape)).get(K.ACTION)
                 actions.append(a)
                 values.append(q.gather(-1, a.unsqueeze(-1)))
                 intent = pol.action_velocities(state).gather(-2, a[..., None, None].expand(*a.shape, 1, 2)).squeeze(-2)

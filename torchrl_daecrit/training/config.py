@@ -60,6 +60,9 @@ DEFAULTS: dict[str, Any] = {
     # deployable planner, Algorithm 1) or a PRIVILEGED mode that reads ground truth while acting
     # (CrowdNav trains with query_env on); validation and the final evaluation use the same mode
     "lookahead": "received",
+    # teams (env.robots > 1): the robots decide in index order, each one's lookahead seeing the earlier
+    # robots' chosen velocities (planning.intent, docs/teams.md); validation and the final evaluation too
+    "shared_intent": False,
     # attacks on the training env's received positions (docs/training.md "Attacks in the loop"):
     # "none", a training attack name or a list of them (one drawn per episode and robot view, or per
     # entry with per: sample; "none" in the list gives clean episodes), Table II's parameters, all
@@ -313,6 +316,8 @@ def _check_combination(cfg: dict) -> None:
         raise ConfigError(f"config key 'lookahead'={cfg['lookahead']!r} (PRIVILEGED) needs one robot that the obstacles "
                           f"do not see; got 'env.robots'={cfg['env']['robots']!r}, "
                           f"'env.robot_visible'={cfg['env']['robot_visible']!r}")
+    if cfg["shared_intent"] and cfg["lookahead"] != "received":
+        raise ConfigError(f"config key 'shared_intent'=true needs 'lookahead'='received', got {cfg['lookahead']!r}")
     rl = cfg["rl"]
     if rl["batch_size"] > rl["capacity"]:
         raise ConfigError(f"config key 'rl.batch_size'={rl['batch_size']} is larger than 'rl.capacity'={rl['capacity']}: "

@@ -17,12 +17,29 @@ from ..evaluation.config import EvalConfig
 from ..evaluation.stack import make_stack, stack_transforms
 from ..planning.lookahead import NEXT_STATE_MODES
 
-__all__ = ["stack_kwargs", "training_attack", "make_training_env", "check_defense", "eval_config", "validate", "robots_of", "lookahead_of"]
+__all__ = ["stack_kwargs", "training_attack", "make_training_env", "check_defense", "eval_config", "validate", "robots_of",
+           "lookahead_of", "make_behaviour_policy"]
 
 
 def lookahead_of(cfg: dict) -> str:
     """The recipe's lookahead mode (``received``, or a PRIVILEGED mode; docs/planner.md)."""
     return cfg.get("lookahead", "received")
+
+
+def make_behaviour_policy(value_net, cfg: dict, explorer=None):
+    """The recipe's acting policy for ``value_net``: the lookahead in the recipe's mode, with
+    ``explorer`` (an ``EpsilonGreedy``) after it; with ``shared_intent`` a
+    :class:`~..planning.intent.SharedIntentPolicy` that explores inside its priority loop, so
+    that the broadcast intent is the action a robot takes."""
+    from ..planning.exploration import with_exploration
+    from ..planning.lookahead import LookaheadPolicy
+
+    policy = LookaheadPolicy(value_net, lookahead=lookahead_of(cfg))
+    if cfg.get("shared_intent", False):
+        from ..planning.intent import SharedIntentPolicy
+
+        return SharedIntentPolicy(policy, explorer=explorer)
+    return policy if explorer is None else with_exploration(policy, explorer)
 
 
 def robots_of(cfg: dict, which: int = -1) -> int:
@@ -111,7 +128,7 @@ def eval_config(cfg: dict, cases: int, seed: int, obstacles) -> EvalConfig:
     return EvalConfig(planner=cfg["net"], defense=d["name"], defense_checkpoint=d["checkpoint"],
                       dae_history=d["history"], obstacles=tuple(obstacles), sets=1, cases=cases, seed=seed,
                       scenario=cfg["env"]["scenario"], robot_visible=cfg["env"]["robot_visible"],
-                      robots=robots_of(cfg), lookahead=lookahead_of(cfg))
+                      robots=robots_of(cfg), lookahead=lookahead_of(cfg), shared_intent=cfg.get("shared_intent", False))
 
 
 def validate(value_net, cfg: dict, cases: int, seed: int, obstacles) -> dict:
@@ -121,9 +138,8 @@ def validate(value_net, cfg: dict, cases: int, seed: int, obstacles) -> dict:
     ``team_success`` is added (cases in which every robot reached its goal).
     """
     from ..evaluation.protocol import evaluate
-    from ..planning.lookahead import LookaheadPolicy
 
-    res = evaluate(eval_config(cfg, cases, seed, obstacles), policy=LookaheadPolicy(value_net, lookahead=lookahead_of(cfg)),
+    res = evaluate(eval_config(cfg, cases, seed, obstacles), policy=make_behaviour_policy(value_net, cfg),
                    action_mode="discrete")
     team = ("team_success",) if robots_of(cfg) > 1 else ()
     return {m: res[m]["mean"] for m in ("success", "collision", "timeout", "nav_time", *team)}

@@ -38,9 +38,7 @@ from torchrl.collectors import Collector
 from torchrl.envs import TransformedEnv
 
 from .. import keys as K
-from ..planning.exploration import with_exploration
-from ..planning.lookahead import LookaheadPolicy
-from .envs import lookahead_of, make_training_env, robots_of
+from .envs import make_behaviour_policy, make_training_env, robots_of
 from .imitation import REPLAY_KEYS, robot_trajectories
 from .learner import Learner
 from .progress import Progress
@@ -171,7 +169,7 @@ def _rl_phase(cfg: dict, learner: Learner, state: dict, logger, save: Callable[[
     use_async = rl.get("async", False)
     # async: the sampler acts with its own copy of the net, refreshed after each batch's updates
     policy_net = copy.deepcopy(learner.value_net) if use_async else learner.value_net
-    policy = with_exploration(LookaheadPolicy(policy_net, lookahead=lookahead_of(cfg)), learner.explorer)
+    policy = make_behaviour_policy(policy_net, cfg, learner.explorer)
     collector = Collector(env, policy, frames_per_batch=B * 8, total_frames=-1, trajs_per_batch=B,
                           traj_format="cat", auto_register_policy_transforms=False)
     sampler = AsyncSampler(collector, base, policy_net) if use_async else None

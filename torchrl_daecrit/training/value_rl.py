@@ -157,6 +157,8 @@ class ValueTrainer:
         mode = lookahead_of(self.cfg)
         if mode != "received":  # the result files name a PRIVILEGED training / evaluation mode
             meta["lookahead"] = f"{mode} (PRIVILEGED: the behaviour policy and the evaluations read ground truth)"
+        if self.cfg.get("shared_intent", False):  # the team decided in priority order (docs/teams.md)
+            meta["shared_intent"] = True
         if self.cfg.get("sensing", "ideal") != "ideal":  # the training env's sensing (docs/sensing.md)
             meta["sensing"] = copy.deepcopy(self.cfg["sensing"])
         if self.cfg.get("attack", {}).get("names", "none") != "none":  # attacks in the training loop
