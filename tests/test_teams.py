@@ -134,14 +134,19 @@ from torchrl_daecrit.evaluation.tables import build_teams  # noqa: E402
 
 def test_teams_experiment_rows_cover_k_attack_and_defenses():
     rows = R.experiment_rows("teams", R.ReproduceOptions(out=Path("/nonexistent")))
-    assert len(rows) == len(R.TEAM_ROBOTS) * 2 * (len(R.TEAM_DEFENSES) + len(R.TEAM_TRAINED)) == 60
+    assert len(rows) == len(R.TEAM_ROBOTS) * 2 * (len(R.TEAM_DEFENSES) + len(R.TEAM_TRAINED) + len(R.TEAM_INTENT)) == 90
     assert sorted({r["config"]["robots"] for r in rows}) == [1, 2, 3, 4, 6]
     assert all(r["config"]["obstacles"] == (0, 5) and (r["config"]["sets"], r["config"]["cases"]) == (1, 200) for r in rows)
     attacked = [r for r in rows if r["labels"]["attack"] == "Y"]
-    assert len(attacked) == 30 and all(r["config"][k] == v for r in attacked for k, v in R.TABLE1_ATTACK.items())
+    assert len(attacked) == 45 and all(r["config"][k] == v for r in attacked for k, v in R.TABLE1_ATTACK.items())
     assert not any("attack" in r["config"] for r in rows if r["labels"]["attack"] == "N")
     k4 = [r for r in rows if r["labels"]["robots"] == 4 and r["labels"]["attack"] == "Y"]
-    by = {r["labels"]["defense"]: r["config"] for r in k4 if "(team)" not in r["labels"]["method"]}
+    by = {r["labels"]["defense"]: r["config"] for r in k4 if "(team" not in r["labels"]["method"]}
+    intent = {r["labels"]["defense"]: r["config"] for r in k4 if "intent" in r["labels"]["method"]}
+    assert sorted(intent) == sorted(by) and all(c["shared_intent"] is True for c in intent.values())
+    assert intent["dae"]["checkpoint"].endswith(R.TEAM_INTENT_DAE_PLANNER) and intent["dae"]["defense"] == "dae"
+    assert intent["none"]["checkpoint"].endswith("crit_lstm_team.pt") and "defense" not in intent["none"]
+    assert not any("shared_intent" in r["config"] for r in rows if "intent" not in r["labels"]["method"])
     team = {r["labels"]["defense"]: r["config"] for r in k4 if "(team)" in r["labels"]["method"]}
     # the team-trained planner behind each of the three defenses
     assert sorted(team) == sorted(by) and all(c["checkpoint"].endswith("crit_lstm_team.pt") for c in team.values())
@@ -183,7 +188,7 @@ def test_reproduce_teams_runs_end_to_end(tmp_path, monkeypatch):
     done = R.reproduce("teams", opts)["teams"]
     assert Path(done["png"]).read_bytes()[:4] == b"\x89PNG" and Path(done["markdown"]).is_file()
     rows = done["table"].rows
-    assert [r[0] for r in rows] == [1] * 12 + [2] * 12
+    assert [r[0] for r in rows] == [1] * 18 + [2] * 18
     for r in rows:
         assert 0.0 <= r[5] <= r[7] <= 1.0  # team success <= per-robot success
         assert len(r[-1].split(" / ")) == r[0]

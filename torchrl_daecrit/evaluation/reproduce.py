@@ -22,7 +22,9 @@ Protocols (paper sizes; ``quick`` uses :data:`QUICK_SIZES`):
 * Table IV: CADRL, SARL, LSTM-RL with and without the DAE, Table I protocol.
 * Teams (not in the paper; Algorithm 2, docs/teams.md): K in {1, 2, 3, 4, 6} learned robots
   among 0..5 ORCA obstacles, clean and under Table I's attack on every view, no defense / DAE /
-  deployable defense; team and per-robot success, and a plot against K.
+  deployable defense, for the planners trained alone, the team-trained Crit-LSTM, and the team
+  planners with shared intent (priority-ordered decisions, ``planning.intent``); team and
+  per-robot success, and a plot against K.
 * Sensing (not in the paper; docs/sensing.md, docs/robust-estimator.md): Table I's protocol under
   each sensing preset (ideal, lidar, radar, broadcast), clean and under Biased(2): the shipped
   Crit-LSTM, the noise-trained Crit-LSTM, each alone and behind the robust tracker, and the
@@ -92,6 +94,14 @@ TEAM_DEFENSES = (("none", "Crit-LSTM"), ("dae", "DAE-Crit-LSTM"), ("deployable",
 TEAM_PLANNER = "crit_lstm_team.pt"
 TEAM_TRAINED = (("none", "Crit-LSTM (team)"), ("dae", "Crit-LSTM (team) + DAE"),
                 ("deployable", "Crit-LSTM (team) + deployable"))
+#: The team planners with shared intent (``planning.intent``, docs/teams.md "Shared intent"): the robots
+#: decide in priority order, each seeing the earlier ones' chosen velocities. Defense, method label and
+#: weights file in the checkpoint folder: the team-trained Crit-LSTM, and behind the DAE the
+#: DAE-Crit-LSTM fine-tuned in teams with shared intent (``recipes/dae_crit_lstm_team_intent*.yaml``).
+TEAM_INTENT_DAE_PLANNER = "dae_crit_lstm_team_intent.pt"
+TEAM_INTENT = (("none", "Crit-LSTM (team, intent)", TEAM_PLANNER),
+               ("dae", "DAE-Crit-LSTM (team, intent)", TEAM_INTENT_DAE_PLANNER),
+               ("deployable", "Crit-LSTM (team, intent) + deployable", TEAM_PLANNER))
 
 
 #: The sensing experiment (docs/sensing.md): Table I's protocol under each preset, with the planner trained
@@ -276,11 +286,15 @@ def experiment_rows(name: str, opts: ReproduceOptions) -> list[dict]:
     elif name == "teams":
         for robots in TEAM_ROBOTS:
             for attack in ("N", "Y"):
-                for team, methods in ((False, TEAM_DEFENSES), (True, TEAM_TRAINED)):
-                    for defense, method in methods:
+                groups = (((d, m, None) for d, m in TEAM_DEFENSES), ((d, m, TEAM_PLANNER) for d, m in TEAM_TRAINED),
+                          TEAM_INTENT)
+                for group, methods in enumerate(groups):
+                    for defense, method, weights in methods:
                         cfg = {**_defense_row(opts, defense), "obstacles": TEAM_OBSTACLES, "robots": robots}
-                        if team:  # the team-trained Crit-LSTM, whatever the defense in front of it
-                            cfg["checkpoint"] = str(opts.checkpoint_dir / TEAM_PLANNER)
+                        if weights:  # a team-trained planner, whatever the defense in front of it
+                            cfg["checkpoint"] = str(opts.checkpoint_dir / weights)
+                        if group == 2:
+                            cfg["shared_intent"] = True
                         if defense == "none":
                             cfg.pop("defense", None)
                         if attack == "Y":
@@ -427,7 +441,9 @@ _TABLE_NOTES = {
               "Attack Y: Biased(2) on every entry of every robot's view (other robots and obstacles) from step 1 "
               "(Table I's attack).",
               "Team success: cases in which every robot reaches its goal; Success, Collision, Timeout: over all "
-              "robot episodes; Per-robot success: robot 0 .. K-1 (means over sets)."],
+              "robot episodes; Per-robot success: robot 0 .. K-1 (means over sets).",
+              "(team, intent): the robots decide in index order, each one's lookahead seeing the earlier robots' "
+              "chosen velocities (shared intent: communication, not ground truth; docs/teams.md)."],
     "sensing": ["Sensing presets of docs/sensing.md (noise, velocity bias, dropped detections, latency, range) on "
                 "the received obstacle states; own odometry exact. ideal = the paper's exact observations.",
                 "Attack Y: Biased(2) on every obstacle from step 1 (Table I's attack), on top of the sensing noise.",
