@@ -131,11 +131,12 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--defense", default="none")
     p.add_argument("--attack", default="none")
     p.add_argument("--attack-scale", type=float, default=None)
+    p.add_argument("--shared-intent", action="store_true", help="the robots decide in priority order (docs/teams.md)")
     p.add_argument("--json", type=Path, default=None, help="write the result here")
     a = p.parse_args(argv)
     cfg = EvalConfig(planner=a.planner, checkpoint=a.checkpoint, robots=a.robots, obstacles=a.obstacles,
                      sets=a.sets, cases=a.cases, seed=a.seed, defense=a.defense, attack=a.attack,
-                     attack_scale=a.attack_scale)
+                     attack_scale=a.attack_scale, shared_intent=a.shared_intent)
     out = team_failures(cfg)
     text = json.dumps(out, indent=2)
     if a.json:
