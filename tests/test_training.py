@@ -286,7 +286,7 @@ def test_privileged_lookahead_trains_acts_and_is_named(tmp_path, monkeypatch):
     """``lookahead: simulator``: the training env exposes the next state, the behaviour policy and
     validation use the mode, and the run's metrics and planner file name it PRIVILEGED."""
     from torchrl_daecrit.planning import lookahead as la
-    from torchrl_daecrit.training import envs, rl_loop
+    from torchrl_daecrit.training import envs
     from torchrl_daecrit.training.value_rl import ValueTrainer
 
     modes = []
@@ -296,8 +296,8 @@ def test_privileged_lookahead_trains_acts_and_is_named(tmp_path, monkeypatch):
             super().__init__(*a, **kw)
             modes.append(self.lookahead_mode)
 
-    monkeypatch.setattr(rl_loop, "LookaheadPolicy", Spy)
-    monkeypatch.setattr(la, "LookaheadPolicy", Spy)  # validation imports it from the module
+    # the behaviour policy, validation and the final evaluation import it from the module when built
+    monkeypatch.setattr(la, "LookaheadPolicy", Spy)
     cfg = load_recipe(TINY, ["lookahead=simulator", "imitation.episodes=4", "rl.episodes=8", "validation.every=8",
                              "final_eval.cases=2"])
     env = envs.make_training_env(cfg, 2, "discrete", 0)
