@@ -163,5 +163,9 @@ def test_tiny_team_recipe_trains_with_shared_intent(tmp_path):
 
     cfg = load_recipe(TINY, TEAM_KEYS + ["shared_intent=true", "rl.store_timeouts=true"])
     meta = ValueTrainer(cfg, tmp_path / "run", quiet=True).run()
+    from torchrl_daecrit.evaluation.reproduce import _trained_with
+
+    assert "shared intent" in _trained_with(str(tmp_path / "run" / "planner.pt"))
+    assert "shared intent" not in _trained_with(TEAM)
     assert meta["shared_intent"] is True and meta["episodes"] >= 16 and meta["updates"] > 0
     assert 0.0 <= meta["final_eval"]["team_success"] <= meta["final_eval"]["success"] <= 1.0

@@ -366,6 +366,8 @@ def _trained_with(path: str) -> str:
     loop = "" if sensing == "ideal" else f", sensing {sensing!r}"  # what else the training loop had
     if meta.get("attack"):
         loop += f", attacks {meta['attack'].get('names')!r} in the loop"
+    if meta.get("shared_intent"):
+        loop += ", shared intent (priority-ordered team decisions)"
     if not d or d.get("name", "none") == "none":
         return "trained without a defense" + loop
     history = f" (history {d['history']!r})" if d.get("name") == "dae" and d.get("history") else ""
