@@ -45,22 +45,11 @@ class _Recorder:
         self.robot_hits: list[tuple[float, float, bool]] = []  # (own |dv|, partner |dv|, partner parked)
 
     def record(self, env: crowd.CrowdNavEnv, vel: np.ndarray) -> None:
-        w, dt, r_sum = env._w, env.dt, 2 * env._radius
+        w = env._w
         active = ~w.robot_done
-        vel = np.where(active[..., None], vel, 0.0)
-        B, Kr = active.shape
-        d_obs = np.full((B, Kr), math.inf)
-        if env.M:
-            rel_pos = w.obs_pos[:, None] - w.robot_pos[:, :, None]
-            rel_vel = w.obs_vel[:, None] - vel[:, :, None]
-            d = crowd._min_distance_over_step(rel_pos, rel_vel, dt) - r_sum
-            d_obs = np.where(w.obs_mask[:, None], d, math.inf).min(-1)
-        d_rob = np.full((B, Kr), math.inf)
-        if Kr > 1:
-            drr = crowd._min_distance_over_step(w.robot_pos[:, None] - w.robot_pos[:, :, None],
-                                                vel[:, None] - vel[:, :, None], dt) - r_sum
-            drr[:, np.arange(Kr), np.arange(Kr)] = math.inf
-            d_rob = drr.min(-1)
+        vel = np.where(active[..., None], vel, 0.0)  # as the env's step: finished robots stand still
+        d_obs, drr = crowd.step_gaps(w, vel, env.dt, 2 * env._radius)  # the env's own collision rule
+        d_rob = np.full_like(d_obs, math.inf) if drr is None else drr.min(-1)
         dv = np.linalg.norm(vel - w.robot_vel, axis=-1)  # [B, K]; a parked robot's vel is 0
         for b, k in zip(*np.nonzero(active & ((d_obs < 0) | (d_rob < 0)))):
             both = d_obs[b, k] < 0 and d_rob[b, k] < 0

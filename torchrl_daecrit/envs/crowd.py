@@ -402,19 +402,8 @@ class CrowdNavEnv(EnvBase):
 
         # 2. Collision and discomfort along the step (commanded robot velocity,
         #    obstacles' current velocity), goal and timeout.
-        r_sum = 2 * self._radius
-        if M:
-            rel_pos = w.obs_pos[:, None] - w.robot_pos[:, :, None]  # [B, K, M, 2]
-            rel_vel = w.obs_vel[:, None] - vel[:, :, None]
-            d = _min_distance_over_step(rel_pos, rel_vel, dt) - r_sum
-            d_min = np.where(w.obs_mask[:, None], d, math.inf).min(-1)
-        else:
-            d_min = np.full((B, Kr), math.inf)
-        if Kr > 1:
-            rr_pos = w.robot_pos[:, None] - w.robot_pos[:, :, None]  # [B, K(self), K(other), 2]
-            rr_vel = vel[:, None] - vel[:, :, None]
-            drr = _min_distance_over_step(rr_pos, rr_vel, dt) - r_sum
-            drr[:, np.arange(Kr), np.arange(Kr)] = math.inf
+        d_min, drr = step_gaps(w, vel, dt, 2 * self._radius)
+        if drr is not None:
             d_min = np.minimum(d_min, drr.min(-1))
         collided = d_min < 0
         moved = w.robot_pos + vel * dt
@@ -626,6 +615,31 @@ def _step_reward(reached: np.ndarray, collided: np.ndarray, d_min: np.ndarray, d
     r = np.where(reached, cfg.success, r)
     r = np.where(collided, cfg.collision, r)
     return r.astype(np.float32)
+
+
+def step_gaps(w, vel: np.ndarray, dt: float, r_sum: float) -> tuple[np.ndarray, np.ndarray | None]:
+    """The env's collision rule for one step: closest gaps (distance minus ``r_sum``) over the step.
+
+    ``w`` is the env's world state (robots' and obstacles' current positions, obstacles' current
+    velocities and mask), ``vel [B, K, 2]`` the robots' commanded velocities. Returns the gap to the
+    nearest real obstacle ``[B, K]`` (inf without one) and, with ``K > 1`` robots, the robot-robot
+    gaps ``[B, K(self), K(other)]`` (inf on the diagonal), else ``None``.
+    """
+    B, Kr = vel.shape[:2]
+    if w.obs_pos.shape[1]:
+        rel_pos = w.obs_pos[:, None] - w.robot_pos[:, :, None]  # [B, K, M, 2]
+        rel_vel = w.obs_vel[:, None] - vel[:, :, None]
+        d = _min_distance_over_step(rel_pos, rel_vel, dt) - r_sum
+        d_obs = np.where(w.obs_mask[:, None], d, math.inf).min(-1)
+    else:
+        d_obs = np.full((B, Kr), math.inf)
+    if Kr == 1:
+        return d_obs, None
+    rr_pos = w.robot_pos[:, None] - w.robot_pos[:, :, None]  # [B, K(self), K(other), 2]
+    rr_vel = vel[:, None] - vel[:, :, None]
+    drr = _min_distance_over_step(rr_pos, rr_vel, dt) - r_sum
+    drr[:, np.arange(Kr), np.arange(Kr)] = math.inf
+    return d_obs, drr
 
 
 def _min_distance_over_step(rel_pos: np.ndarray, rel_vel: np.ndarray, dt: float) -> np.ndarray:

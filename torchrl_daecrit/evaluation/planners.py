@@ -55,8 +55,8 @@ def make_planner(cfg: EvalConfig):
     """Return ``(policy, action_mode)`` for ``cfg.planner``."""
     if cfg.planner == "orca":
         return OrcaPolicy(safety_space=0.0), "velocity"
-    from ..planning.lookahead import LookaheadPolicy
     from ..models.checkpoints import load_planner
+    from ..planning.intent import acting_policy
 
     path = planner_checkpoint(cfg)
     if not path.is_file():
@@ -65,9 +65,4 @@ def make_planner(cfg: EvalConfig):
     value_net, payload = load_planner(path)
     if payload["config"]["net"] != cfg.planner:
         raise ConfigError(f"checkpoint {str(path)!r} holds a {payload['config']['net']!r} net, not --planner {cfg.planner!r}")
-    policy = LookaheadPolicy(value_net, lookahead=cfg.lookahead)
-    if cfg.shared_intent:
-        from ..planning.intent import SharedIntentPolicy
-
-        return SharedIntentPolicy(policy), "discrete"
-    return policy, "discrete"
+    return acting_policy(value_net, lookahead=cfg.lookahead, shared_intent=cfg.shared_intent), "discrete"

@@ -286,14 +286,14 @@ def experiment_rows(name: str, opts: ReproduceOptions) -> list[dict]:
     elif name == "teams":
         for robots in TEAM_ROBOTS:
             for attack in ("N", "Y"):
-                groups = (((d, m, None) for d, m in TEAM_DEFENSES), ((d, m, TEAM_PLANNER) for d, m in TEAM_TRAINED),
-                          TEAM_INTENT)
-                for group, methods in enumerate(groups):
+                groups = ((((d, m, None) for d, m in TEAM_DEFENSES), False),
+                          (((d, m, TEAM_PLANNER) for d, m in TEAM_TRAINED), False), (TEAM_INTENT, True))
+                for methods, shared_intent in groups:
                     for defense, method, weights in methods:
                         cfg = {**_defense_row(opts, defense), "obstacles": TEAM_OBSTACLES, "robots": robots}
                         if weights:  # a team-trained planner, whatever the defense in front of it
                             cfg["checkpoint"] = str(opts.checkpoint_dir / weights)
-                        if group == 2:
+                        if shared_intent:
                             cfg["shared_intent"] = True
                         if defense == "none":
                             cfg.pop("defense", None)

@@ -30,10 +30,11 @@ from tensordict import TensorDict, TensorDictBase
 from tensordict.nn import TensorDictModuleBase
 
 from .. import keys as K
-from .exploration import EpsilonGreedy
+from . import lookahead as _lookahead
+from .exploration import EpsilonGreedy, with_exploration
 from .lookahead import LookaheadPolicy
 
-__all__ = ["SharedIntentPolicy"]
+__all__ = ["SharedIntentPolicy", "acting_policy"]
 
 _DONE_KEYS = (K.SUCCESS, K.COLLISION, K.TIMEOUT)
 
@@ -87,10 +88,7 @@ class SharedIntentPolicy(TensorDictModuleBase):
             for k in range(Kr):
                 state = rs[..., k, :]
                 _, _, q = pol.lookahead(state, pos[..., k, :, :], vel[..., k, :, :], rad[..., k, :], mask[..., k, :])
-                a = q.argmax(-1)
-                if pol.include_stop:  # the wrapped policy's at-goal rule
-                    to_goal = state[..., K.RS_GX : K.RS_GY + 1] - state[..., K.RS_PX : K.RS_PY + 1]
-                    a = torch.where(torch.linalg.vector_norm(to_goal, dim=-1) < state[..., K.RS_RADIUS], 0, a)
+                a = pol.greedy_action(q, state)
                 if self.explorer is not None:
                     a = self.explorer(TensorDict({K.ACTION: a}, batch_size=a.shape)).get(K.ACTION)
                 actions.append(a)
@@ -105,3 +103,14 @@ class SharedIntentPolicy(TensorDictModuleBase):
         tensordict.set(K.ACTION_VALUE, torch.stack(values, -2))
         tensordict.set(K.DECISION_TIME, torch.full((*lead, Kr, 1), elapsed, dtype=torch.float32, device=rs.device))
         return tensordict
+
+
+def acting_policy(value_net, *, lookahead: str = "received", shared_intent: bool = False,
+                  explorer: EpsilonGreedy | None = None) -> TensorDictModuleBase:
+    """The policy a planner acts with: the one-step lookahead in mode ``lookahead`` over ``value_net``,
+    wrapped in a :class:`SharedIntentPolicy` with ``shared_intent``; ``explorer`` (training) runs
+    after it, or inside the priority loop with ``shared_intent``."""
+    policy = _lookahead.LookaheadPolicy(value_net, lookahead=lookahead)
+    if shared_intent:
+        return SharedIntentPolicy(policy, explorer=explorer)
+    return policy if explorer is None else with_exploration(policy, explorer)

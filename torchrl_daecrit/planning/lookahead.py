@@ -294,6 +294,15 @@ class LookaheadPolicy(TensorDictModuleBase):
         rel, vel, rad, mask = sanitize_obstacles(p, next_pos, next_vel, obs_radius, obs_mask)
         return self._q(robot_state, a, step, goal, reward, d_min, rel, vel, rad, mask)
 
+    def greedy_action(self, q: torch.Tensor, robot_state: torch.Tensor) -> torch.Tensor:
+        """``argmax_a Q`` ``[*b]``, or stop (index 0) for a robot already within its radius of its goal."""
+        action = q.argmax(-1)
+        if self.include_stop:
+            to_goal = robot_state[..., K.RS_GX : K.RS_GY + 1] - robot_state[..., K.RS_PX : K.RS_PY + 1]
+            at_goal = torch.linalg.vector_norm(to_goal, dim=-1) < robot_state[..., K.RS_RADIUS]
+            action = torch.where(at_goal, torch.zeros_like(action), action)
+        return action
+
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
         start = time.perf_counter()
         robot_state = tensordict.get(K.ROBOT_STATE)
@@ -312,11 +321,7 @@ class LookaheadPolicy(TensorDictModuleBase):
                 flat = [x.reshape(batch.numel(), *x.shape[len(batch):]) for x in inputs]
                 parts = zip(*(x.split(self.max_batch) for x in flat))
                 q = torch.cat([self.lookahead(*part)[2] for part in parts]).reshape(*batch, -1)
-            action = q.argmax(-1)
-            if self.include_stop:
-                to_goal = robot_state[..., K.RS_GX : K.RS_GY + 1] - robot_state[..., K.RS_PX : K.RS_PY + 1]
-                at_goal = torch.linalg.vector_norm(to_goal, dim=-1) < robot_state[..., K.RS_RADIUS]
-                action = torch.where(at_goal, torch.zeros_like(action), action)
+            action = self.greedy_action(q, robot_state)
             chosen = q.gather(-1, action.unsqueeze(-1))
         elapsed = (time.perf_counter() - start) / max(batch.numel(), 1)
         tensordict.set(K.ACTION, action)

@@ -31,15 +31,10 @@ def make_behaviour_policy(value_net, cfg: dict, explorer=None):
     ``explorer`` (an ``EpsilonGreedy``) after it; with ``shared_intent`` a
     :class:`~..planning.intent.SharedIntentPolicy` that explores inside its priority loop, so
     that the broadcast intent is the action a robot takes."""
-    from ..planning.exploration import with_exploration
-    from ..planning.lookahead import LookaheadPolicy
+    from ..planning.intent import acting_policy
 
-    policy = LookaheadPolicy(value_net, lookahead=lookahead_of(cfg))
-    if cfg.get("shared_intent", False):
-        from ..planning.intent import SharedIntentPolicy
-
-        return SharedIntentPolicy(policy, explorer=explorer)
-    return policy if explorer is None else with_exploration(policy, explorer)
+    return acting_policy(value_net, lookahead=lookahead_of(cfg), shared_intent=cfg.get("shared_intent", False),
+                         explorer=explorer)
 
 
 def robots_of(cfg: dict, which: int = -1) -> int:
