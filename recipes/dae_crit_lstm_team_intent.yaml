@@ -3,6 +3,9 @@
 # obstacles, the frozen DAE (oracle history) in the loop and Table I's attack absent (as Algorithm 1
 # trains), the robots deciding in priority order with broadcast intents (shared_intent); fewer
 # updates per episode (10) than Algorithm 1's 100, timeouts stored, low exploration.
+# The shipped checkpoints/dae_crit_lstm_team_intent.pt was trained at commit 61dd314, before the DAE
+# read the teammates' announced velocities (docs/teams.md "The DAE and learned robots"); this recipe
+# now trains with them in the loop (shared intent sets the DAE's announced_rows to K - 1).
 name: dae_crit_lstm_team_intent
 net: crit_lstm
 env: {robots: 4, obstacles: [1, 5], batch: 32}

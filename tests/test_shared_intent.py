@@ -169,3 +169,64 @@ def test_tiny_team_recipe_trains_with_shared_intent(tmp_path):
     assert "shared intent" not in _trained_with(TEAM)
     assert meta["shared_intent"] is True and meta["episodes"] >= 16 and meta["updates"] > 0
     assert 0.0 <= meta["final_eval"]["team_success"] <= meta["final_eval"]["success"] <= 1.0
+
+
+# --------------------------------------------------------------- the DAE with the teammates' announced velocity
+from torchrl_daecrit.evaluation.stack import eval_stack_kwargs, make_stack, team_defense_options  # noqa: E402
+from torchrl_daecrit.training.envs import stack_kwargs  # noqa: E402
+
+
+def _dae_inputs(robots: int, announced_rows: int, steps: int = 4):
+    """Steps a K-robot env behind the oracle DAE with random actions; returns what the DAE's
+    velocity slot held at the last step, with the truth of that step."""
+    base = CrowdNavEnv(batch_size=5, num_robots=robots, obstacles=(1, 3), seed=7, action_mode="discrete")
+    env = make_stack(base, defense="dae", defense_options={"history": "oracle", "announced_rows": announced_rows})
+    dae = env.transform[-1]
+    seen = []
+    orig = dae.model.correct
+
+    def spy(p_prev, v_prev, p_recv):
+        seen.append((p_prev.clone(), v_prev.clone()))
+        return orig(p_prev, v_prev, p_recv)
+
+    dae.model.correct = spy
+    td = env.reset()
+    g = torch.Generator().manual_seed(1)
+    for _ in range(steps):
+        td["action"] = torch.randint(81, (5, robots), generator=g)
+        td = env.step(td)["next"]
+    return seen[-1], td
+
+
+def test_announced_rows_make_the_teammates_prediction_exact():
+    (p_prev, v_slot), td = _dae_inputs(3, announced_rows=2)
+    mask = td[K.OBS_MASK]
+    # teammate rows: the velocity slot is the one each robot moved with into t, so p_{t-1} + dt v = p_t
+    pred = p_prev + 0.25 * v_slot.to(p_prev.dtype)
+    err = (pred - td[K.TRUE_POS].to(pred.dtype)).norm(dim=-1)
+    assert err[..., :2][mask[..., :2]].max() < 1e-5
+    # obstacle rows keep the paper's v_{t-1}
+    torch.testing.assert_close(v_slot[..., 2:, :][mask[..., 2:]],
+                               td[K.TRUE_PREV_VEL][..., 2:, :][mask[..., 2:]].to(v_slot.dtype))
+    # without it the teammates' slot is v_{t-1} too, which misses the robots' velocity changes
+    (p_prev0, v_slot0), td0 = _dae_inputs(3, announced_rows=0)
+    err0 = (p_prev0 + 0.25 * v_slot0.to(p_prev0.dtype) - td0[K.TRUE_POS].to(p_prev0.dtype)).norm(dim=-1)
+    assert err0[..., :2][td0[K.OBS_MASK][..., :2]].max() > 0.05
+
+
+def test_shared_intent_gives_the_dae_the_announced_rows_in_evaluation_and_training():
+    assert team_defense_options("dae", 4, True) == {"announced_rows": 3}
+    assert team_defense_options("dae", 4, False) == {} == team_defense_options("dae", 1, True)
+    assert team_defense_options("deployable", 4, True) == {}
+    cfg = EvalConfig(planner="crit_lstm", defense="dae", robots=4, obstacles=(1, 2), shared_intent=True)
+    assert eval_stack_kwargs(cfg, 0)["defense_options"]["announced_rows"] == 3
+    old = EvalConfig(planner="crit_lstm", defense="dae", robots=4, obstacles=(1, 2), shared_intent=True,
+                     defense_options={"announced_rows": 0})
+    assert eval_stack_kwargs(old, 0)["defense_options"]["announced_rows"] == 0  # the paper's input, on request
+    recipe = load_recipe(TINY, TEAM_KEYS + ["shared_intent=true", "defense.name=dae"])
+    assert stack_kwargs(recipe, 0)["defense_options"]["announced_rows"] == 2
+    assert stack_kwargs(recipe, 0, robots=1)["defense_options"].get("announced_rows") is None
+    with pytest.raises(ConfigError, match="announced_rows"):
+        make_stack(CrowdNavEnv(batch_size=1), defense="dae", defense_options={"announced_rows": -1})
+    with pytest.raises(ConfigError, match="announced_rows"):
+        make_stack(CrowdNavEnv(batch_size=1), defense="dae", defense_options={"announced_rows": True})

@@ -141,10 +141,10 @@ def test_teams_experiment_rows_cover_k_attack_and_defenses():
     assert len(attacked) == 45 and all(r["config"][k] == v for r in attacked for k, v in R.TABLE1_ATTACK.items())
     assert not any("attack" in r["config"] for r in rows if r["labels"]["attack"] == "N")
     k4 = [r for r in rows if r["labels"]["robots"] == 4 and r["labels"]["attack"] == "Y"]
-    by = {r["labels"]["defense"]: r["config"] for r in k4 if "(team" not in r["labels"]["method"]}
+    by = {r["labels"]["defense"]: r["config"] for r in k4 if "(" not in r["labels"]["method"]}  # trained alone
     intent = {r["labels"]["defense"]: r["config"] for r in k4 if "intent" in r["labels"]["method"]}
     assert sorted(intent) == sorted(by) and all(c["shared_intent"] is True for c in intent.values())
-    assert intent["dae"]["checkpoint"].endswith(R.TEAM_INTENT_DAE_PLANNER) and intent["dae"]["defense"] == "dae"
+    assert intent["dae"]["checkpoint"].endswith("dae_crit_lstm.pt") and intent["dae"]["defense"] == "dae"
     assert intent["none"]["checkpoint"].endswith("crit_lstm_team.pt") and "defense" not in intent["none"]
     assert not any("shared_intent" in r["config"] for r in rows if "intent" not in r["labels"]["method"])
     team = {r["labels"]["defense"]: r["config"] for r in k4 if "(team)" in r["labels"]["method"]}

@@ -14,6 +14,14 @@ Which p_{t-1}, v_{t-1} the transform feeds is the ``history`` switch:
   velocity (deployable; dead-reckons and drifts, docs/defenses.md).
 * ``"received"`` — the previous received position (deployable; a persistent
   attack then enters two of the three slots).
+
+In a team with shared intent (docs/teams.md, "The DAE and learned robots") a
+teammate's message at t-1 also holds the velocity it then commanded for the step
+t-1 -> t. ``announced_rows=n`` feeds that velocity, not v_{t-1}, into the velocity
+slot of the first ``n`` rows (the other robots come first in a robot's view): the
+announcement reaches the robot with the teammate's velocity report at t (the
+received velocity of the row; attacks tamper with positions only). The ORCA
+obstacle rows keep the paper's v_{t-1}.
 """
 from __future__ import annotations
 
@@ -129,6 +137,8 @@ class DAEDefense(PositionDefense):
         history: ``"oracle"`` | ``"recursive"`` | ``"received"`` (module docstring).
             ``"oracle"`` reads ``TRUE_PREV_POS``/``TRUE_PREV_VEL``, ground truth
             that a real robot lacks.
+        announced_rows: leading rows whose velocity slot is the teammate's announced
+            velocity (module docstring); 0 (default): every row gets v_{t-1}, as in the paper.
         dt, max_abs, state_prefix: see :class:`PositionDefense`.
 
     At reset the received positions pass through (no history yet). A
@@ -144,10 +154,14 @@ class DAEDefense(PositionDefense):
         self,
         model: DAE,
         history: Literal["oracle", "recursive", "received"] = "oracle",
+        announced_rows: int = 0,
         **kwargs,
     ) -> None:
         if history not in HISTORY_MODES:
             raise ConfigError(f"history must be one of {HISTORY_MODES}, got {history!r}")
+        if isinstance(announced_rows, bool) or not isinstance(announced_rows, int) or announced_rows < 0:
+            raise ConfigError(f"announced_rows must be an integer >= 0, got {announced_rows!r}")
+        self.announced_rows = announced_rows
         if not isinstance(model, DAE):
             raise ConfigError(f"model must be a DAE, got {type(model).__name__}")
         self.history = history
@@ -182,6 +196,9 @@ class DAEDefense(PositionDefense):
             p_prev, v_prev = state["prev_est"], state["prev_vel"]
         else:
             p_prev, v_prev = state["prev_recv"], state["prev_vel"]
+        if self.announced_rows:  # the teammates' announced velocity for the step into t
+            n = self.announced_rows
+            v_prev = torch.cat([inp.vel[..., :n, :], v_prev[..., n:, :]], -2)
         pred = p_prev + self.dt * v_prev
         p_in = torch.where(inp.valid.unsqueeze(-1), inp.pos, pred)
         dtype = next(self.model.parameters()).dtype
@@ -191,4 +208,5 @@ class DAEDefense(PositionDefense):
         return est, inp.mask.clone(), {"prev_recv": p_in}
 
     def __repr__(self) -> str:
-        return f"DAEDefense(history={self.history!r}, activation={self.model.activation!r})"
+        announced = f", announced_rows={self.announced_rows}" if self.announced_rows else ""
+        return f"DAEDefense(history={self.history!r}{announced}, activation={self.model.activation!r})"

@@ -95,12 +95,13 @@ TEAM_PLANNER = "crit_lstm_team.pt"
 TEAM_TRAINED = (("none", "Crit-LSTM (team)"), ("dae", "Crit-LSTM (team) + DAE"),
                 ("deployable", "Crit-LSTM (team) + deployable"))
 #: The team planners with shared intent (``planning.intent``, docs/teams.md "Shared intent"): the robots
-#: decide in priority order, each seeing the earlier ones' chosen velocities. Defense, method label and
-#: weights file in the checkpoint folder: the team-trained Crit-LSTM, and behind the DAE the
-#: DAE-Crit-LSTM fine-tuned in teams with shared intent (``recipes/dae_crit_lstm_team_intent*.yaml``).
-TEAM_INTENT_DAE_PLANNER = "dae_crit_lstm_team_intent.pt"
+#: decide in priority order, each seeing the earlier ones' chosen velocities, and the DAE reads the
+#: teammates' announced velocities. Defense, method label and weights file in the checkpoint folder
+#: (None: the shipped DAE-Crit-LSTM, ``dae_crit_lstm.pt``, trained alone): the team-trained Crit-LSTM,
+#: and behind the DAE the paper's DAE-Crit-LSTM (Algorithm 2: every robot runs it), which does better
+#: there than the DAE-Crit-LSTM fine-tuned in teams (docs/results.md "Teams").
 TEAM_INTENT = (("none", "Crit-LSTM (team, intent)", TEAM_PLANNER),
-               ("dae", "DAE-Crit-LSTM (team, intent)", TEAM_INTENT_DAE_PLANNER),
+               ("dae", "DAE-Crit-LSTM (intent)", None),
                ("deployable", "Crit-LSTM (team, intent) + deployable", TEAM_PLANNER))
 
 
@@ -444,8 +445,9 @@ _TABLE_NOTES = {
               "(Table I's attack).",
               "Team success: cases in which every robot reaches its goal; Success, Collision, Timeout: over all "
               "robot episodes; Per-robot success: robot 0 .. K-1 (means over sets).",
-              "(team, intent): the robots decide in index order, each one's lookahead seeing the earlier robots' "
-              "chosen velocities (shared intent: communication, not ground truth; docs/teams.md)."],
+              "(intent): the robots decide in index order, each one's lookahead seeing the earlier robots' "
+              "chosen velocities, and the DAE reading the teammates' announced velocities (shared intent: "
+              "communication, not ground truth; docs/teams.md)."],
     "sensing": ["Sensing presets of docs/sensing.md (noise, velocity bias, dropped detections, latency, range) on "
                 "the received obstacle states; own odometry exact. ideal = the paper's exact observations.",
                 "Attack Y: Biased(2) on every obstacle from step 1 (Table I's attack), on top of the sensing noise.",

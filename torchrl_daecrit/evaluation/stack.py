@@ -37,7 +37,7 @@ from torchrl.envs.transforms import Transform
 from ..errors import ConfigError
 
 __all__ = ["attack_seed", "sensing_seed", "attack_names", "build_attack", "build_defense", "stack_transforms", "make_stack",
-           "eval_stack_kwargs"]
+           "eval_stack_kwargs", "team_defense_options"]
 
 def attack_seed(seed: int, set_index: int) -> int:
     """Generator seed of the attack on test set ``set_index`` of test seed ``seed``.
@@ -55,6 +55,15 @@ def sensing_seed(seed: int, set_index: int) -> int:
     transforms own their generators, so the attack's stream is untouched.
     """
     return (seed * 1_000_003 + set_index * 7_919 + 104_729) % (2**31)
+
+
+def team_defense_options(defense: str, robots: int, shared_intent: bool) -> dict:
+    """The defense options a team of ``robots`` adds: with shared intent the DAE reads the K - 1
+    teammates' announced velocity (``DAEDefense(announced_rows=K - 1)``, docs/teams.md); else none.
+
+    Evaluation and training both take it from here; an explicit ``announced_rows`` option wins.
+    """
+    return {"announced_rows": robots - 1} if defense == "dae" and shared_intent and robots > 1 else {}
 
 
 def attack_names() -> tuple[str, ...]:
@@ -212,6 +221,7 @@ def eval_stack_kwargs(cfg, set_index: int) -> dict:
         d = {"checkpoint": cfg.defense_checkpoint} if cfg.defense_checkpoint else {}
         if cfg.defense == "dae":
             d["history"] = cfg.dae_history
+        d.update(team_defense_options(cfg.defense, cfg.robots, cfg.shared_intent))
         if cfg.defense == "delorean":
             d.update(attack_start=cfg.attack_start, attack_end=cfg.attack_end)
         if cfg.defense == "robust":  # its fitted noise model is per sensing preset

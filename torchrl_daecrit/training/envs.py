@@ -14,7 +14,7 @@ import torch
 
 from ..envs.crowd import CrowdNavEnv
 from ..evaluation.config import EvalConfig
-from ..evaluation.stack import make_stack, stack_transforms
+from ..evaluation.stack import make_stack, stack_transforms, team_defense_options
 from ..planning.lookahead import NEXT_STATE_MODES
 
 __all__ = ["stack_kwargs", "training_attack", "make_training_env", "check_defense", "eval_config", "validate", "robots_of",
@@ -46,11 +46,12 @@ def robots_of(cfg: dict, which: int = -1) -> int:
     return r[which] if isinstance(r, list) else r
 
 
-def stack_kwargs(cfg: dict, seed: int | None = None) -> dict:
-    """:func:`~torchrl_daecrit.evaluation.stack.make_stack` keywords of the recipe: its sensing and defense, no attack.
+def stack_kwargs(cfg: dict, seed: int | None = None, robots: int | None = None) -> dict:
+    """:func:`~torchrl_daecrit.evaluation.stack.make_stack` keywords of the recipe: its sensing, attack and defense.
 
     The recipe's ``sensing`` (docs/sensing.md; a list: one preset per env row) is
-    seeded with ``seed`` (the training env's seed).
+    seeded with ``seed`` (the training env's seed). ``robots``: the env's learned robots
+    (default :func:`robots_of` the recipe), for the team's defense options.
     """
     kw: dict = {}
     sensing = cfg.get("sensing", "ideal")
@@ -65,6 +66,8 @@ def stack_kwargs(cfg: dict, seed: int | None = None) -> dict:
     opts = {"checkpoint": d["checkpoint"]} if d["checkpoint"] else {}
     if d["name"] == "dae":
         opts["history"] = d["history"]
+    k = robots_of(cfg) if robots is None else robots
+    opts.update(team_defense_options(d["name"], k, cfg.get("shared_intent", False)))
     if d["name"] == "robust":  # its noise model is the row of the training sensing (a list: the widest row)
         opts["sensing"] = sensing
     return {**kw, "defense": d["name"], "defense_options": opts}
@@ -114,7 +117,7 @@ def make_training_env(cfg: dict, batch: int, action_mode: str, seed: int, robots
         kw["expose_next_state"] = True
     base = CrowdNavEnv(batch_size=batch, obstacles=tuple(e["obstacles"]), scenario=e["scenario"],
                        robot_visible=e["robot_visible"], action_mode=action_mode, seed=seed, **kw)
-    return make_stack(base, **stack_kwargs(cfg, seed))
+    return make_stack(base, **stack_kwargs(cfg, seed, k))
 
 
 def eval_config(cfg: dict, cases: int, seed: int, obstacles) -> EvalConfig:
