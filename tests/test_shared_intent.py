@@ -226,6 +226,9 @@ def test_shared_intent_gives_the_dae_the_announced_rows_in_evaluation_and_traini
     recipe = load_recipe(TINY, TEAM_KEYS + ["shared_intent=true", "defense.name=dae"])
     assert stack_kwargs(recipe, 0)["defense_options"]["announced_rows"] == 2
     assert stack_kwargs(recipe, 0, robots=1)["defense_options"].get("announced_rows") is None
+    from torchrl_daecrit.training.envs import make_training_env
+
+    assert make_training_env(recipe, 2, "discrete", 0).transform[-1].announced_rows == 2  # the env training runs
     with pytest.raises(ConfigError, match="announced_rows"):
         make_stack(CrowdNavEnv(batch_size=1), defense="dae", defense_options={"announced_rows": -1})
     with pytest.raises(ConfigError, match="announced_rows"):
