@@ -220,6 +220,8 @@ def test_shared_intent_gives_the_dae_the_announced_rows_in_evaluation_and_traini
     assert team_defense_options("deployable", 4, True) == {}
     cfg = EvalConfig(planner="crit_lstm", defense="dae", robots=4, obstacles=(1, 2), shared_intent=True)
     assert eval_stack_kwargs(cfg, 0)["defense_options"]["announced_rows"] == 3
+    assert cfg.to_dict()["defense_options"] == {"announced_rows": 3}  # result files and cell keys record it
+    assert "defense_options" not in EvalConfig(planner="crit_lstm", defense="dae", robots=4, obstacles=(1, 2)).to_dict()
     old = EvalConfig(planner="crit_lstm", defense="dae", robots=4, obstacles=(1, 2), shared_intent=True,
                      defense_options={"announced_rows": 0})
     assert eval_stack_kwargs(old, 0)["defense_options"]["announced_rows"] == 0  # the paper's input, on request
@@ -233,3 +235,16 @@ def test_shared_intent_gives_the_dae_the_announced_rows_in_evaluation_and_traini
         make_stack(CrowdNavEnv(batch_size=1), defense="dae", defense_options={"announced_rows": -1})
     with pytest.raises(ConfigError, match="announced_rows"):
         make_stack(CrowdNavEnv(batch_size=1), defense="dae", defense_options={"announced_rows": True})
+
+
+def test_the_executors_policy_cache_keeps_shared_intent_apart():
+    """``reproduce teams`` runs its intent rows beside the same weights without intent, through one cache."""
+    from torchrl_daecrit.evaluation.executors import make_cell, run_cell
+
+    kw = dict(planner="crit_lstm", checkpoint=TEAM, robots=3, obstacles=(0, 1), sets=1, cases=2, seed=5)
+    cache: dict = {}
+    plain = run_cell(make_cell(EvalConfig(**kw), 0), cache)
+    shared = run_cell(make_cell(EvalConfig(**kw, shared_intent=True), 0), cache)
+    assert sorted(type(p).__name__ for p, _ in cache.values()) == ["LookaheadPolicy", "SharedIntentPolicy"]
+    alone = evaluate_set(EvalConfig(**kw, shared_intent=True), 0)
+    assert shared["outcomes"] == alone["outcomes"] and plain["cell"] != shared["cell"]

@@ -144,7 +144,9 @@ class EvalConfig:
     (docs/planner.md "Lookahead modes"); ``to_dict`` omits it when it is the default.
     ``shared_intent`` makes a team's robots decide in priority order, each seeing the earlier
     ones' chosen velocities (``planning.intent.SharedIntentPolicy``, docs/teams.md); omitted
-    from ``to_dict`` when False.
+    from ``to_dict`` when False. With the DAE it also puts ``announced_rows = robots - 1`` into
+    ``defense_options`` (the teammates' announced velocities, ``evaluation.stack.team_defense_options``)
+    unless they set it, so result files and cell keys record it.
     """
 
     planner: str = "orca"
@@ -224,6 +226,10 @@ class EvalConfig:
         self.attack_options = _options("attack_options", self.attack_options, _ATTACK_FIELD_KEYS)
         delorean = {"attack_start": "attack_start", "attack_end": "attack_end"} if self.defense == "delorean" else {}
         self.defense_options = _options("defense_options", self.defense_options, {**_DEFENSE_FIELD_KEYS, **delorean})
+        from .stack import team_defense_options  # with shared intent the DAE reads the teammates' announcements
+
+        self.defense_options = {**team_defense_options(self.defense, self.robots, self.shared_intent),
+                                **self.defense_options}
         if not isinstance(self.extra, dict):
             raise ConfigError(f"extra={self.extra!r} must be a mapping")
         from ..sensing import check_sensing

@@ -61,7 +61,8 @@ def team_defense_options(defense: str, robots: int, shared_intent: bool) -> dict
     """The defense options a team of ``robots`` adds: with shared intent the DAE reads the K - 1
     teammates' announced velocity (``DAEDefense(announced_rows=K - 1)``, docs/teams.md); else none.
 
-    Evaluation and training both take it from here; an explicit ``announced_rows`` option wins.
+    :class:`~.config.EvalConfig` (into its ``defense_options``) and the training envs both take it
+    from here; an explicit ``announced_rows`` option wins.
     """
     return {"announced_rows": robots - 1} if defense == "dae" and shared_intent and robots > 1 else {}
 
@@ -221,7 +222,6 @@ def eval_stack_kwargs(cfg, set_index: int) -> dict:
         d = {"checkpoint": cfg.defense_checkpoint} if cfg.defense_checkpoint else {}
         if cfg.defense == "dae":
             d["history"] = cfg.dae_history
-        d.update(team_defense_options(cfg.defense, cfg.robots, cfg.shared_intent))
         if cfg.defense == "delorean":
             d.update(attack_start=cfg.attack_start, attack_end=cfg.attack_end)
         if cfg.defense == "robust":  # its fitted noise model is per sensing preset
