@@ -155,6 +155,9 @@ def test_teams_experiment_rows_cover_k_attack_and_defenses():
     assert by["dae"]["defense"] == "dae" and by["dae"]["dae_history"] == "oracle" and by["dae"]["checkpoint"].endswith("dae_crit_lstm.pt")
     assert by["deployable"]["defense"] == "deployable" and by["deployable"]["defense_checkpoint"].endswith("deployable.pt")
     assert R.QUICK_SIZES["teams"] == (1, 3) and "teams" in R.EXPERIMENTS and "teams" not in R.ALL_ORDER
+    noisy = R.experiment_rows("teams", R.ReproduceOptions(out=Path("/nonexistent"), sensing="lidar"))
+    assert len(noisy) == 90 and all(r["config"]["sensing"] == "lidar" for r in noisy)  # a preset on every row
+    assert not any("sensing" in r["config"] for r in rows)
 
 
 def _summary(team, success, per_robot):
