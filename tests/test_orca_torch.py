@@ -411,3 +411,31 @@ def test_stress_scenes_agree_with_pyrvo():
     # see test_float32_reproduces_rvo2_within_float32_rounding)
     assert (err <= 1e-6).mean() > 0.95, (err <= 1e-6).mean()
     assert (err < 1e-4).mean() > 0.99, (err < 1e-4).mean()
+
+
+# --------------------------------------------------------------- the backend in evaluation (--orca-backend)
+def test_evaluation_runs_either_backend_and_records_a_non_default_one():
+    from pathlib import Path
+
+    from torchrl_daecrit import cli
+    from torchrl_daecrit.envs.orca import ORCA_BACKENDS
+    from torchrl_daecrit.evaluation import reproduce as R
+    from torchrl_daecrit.evaluation.config import EvalConfig
+    from torchrl_daecrit.evaluation.protocol import evaluate_set, make_eval_env
+
+    assert cli.ORCA_BACKENDS == ORCA_BACKENDS
+    assert cli.main(["evaluate", "--planner", "orca", "--orca-backend", "bogus", "--cases", "1"]) == 2
+    with pytest.raises(ConfigError, match="'bogus'"):
+        EvalConfig(planner="orca", orca_backend="bogus")
+    kw = dict(planner="crit_lstm", obstacles=(5, 5), sets=1, cases=6, seed=4)
+    ref, vec = EvalConfig(**kw), EvalConfig(**kw, orca_backend="torch")
+    assert "orca_backend" not in ref.to_dict() and vec.to_dict()["orca_backend"] == "torch"
+    assert make_eval_env(vec, 2, "discrete").orca_backend == "torch"
+    a, b = evaluate_set(ref, 0), evaluate_set(vec, 0)
+    assert a["outcomes"] == b["outcomes"]  # float64 vs RVO2's float32: the same cases end the same way
+    orca = evaluate_set(EvalConfig(planner="orca", obstacles=(5, 5), sets=1, cases=4, seed=4, orca_backend="torch"), 0)
+    assert orca["outcomes"] == evaluate_set(EvalConfig(planner="orca", obstacles=(5, 5), sets=1, cases=4, seed=4), 0)["outcomes"]
+    rows = R.experiment_rows("table2", R.ReproduceOptions(out=Path("/nonexistent"), orca_backend="torch"))
+    assert rows and all(r["config"]["orca_backend"] == "torch" for r in rows)
+    with pytest.raises(ConfigError, match="'bogus'"):
+        R.ReproduceOptions(out=Path("/nonexistent"), orca_backend="bogus")

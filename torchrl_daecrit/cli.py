@@ -52,6 +52,10 @@ _LOOKAHEAD_HELP = ("the planner's one-step lookahead (docs/planner.md): received
                    "query_env protocols, to reproduce the paper's undefended rows)")
 #: sensing.PRESETS (docs/sensing.md)
 SENSING = ("ideal", "lidar", "radar", "broadcast")
+#: envs.orca.ORCA_BACKENDS (docs/env.md)
+ORCA_BACKENDS = ("pyrvo", "torch")
+_ORCA_BACKEND_HELP = ("the ORCA implementation of the obstacles and of the ORCA planner: pyrvo = RVO2 itself "
+                      "(the reference), torch = the same algorithm in float64 for all cases at once (docs/env.md)")
 _SENSING_HELP = ("sensing preset applied before the attack (docs/sensing.md): ideal = exact observations, "
                  "lidar, radar or broadcast")
 
@@ -126,6 +130,7 @@ def _add_eval_flags(p: argparse.ArgumentParser) -> None:
                    help="further defense constructor option, value parsed as YAML (repeatable; e.g. Q=0.05)")
     p.add_argument("--sensing", default="ideal", choices=SENSING, help=_SENSING_HELP)
     p.add_argument("--lookahead", default="received", choices=LOOKAHEADS, help=_LOOKAHEAD_HELP)
+    p.add_argument("--orca-backend", default="pyrvo", choices=ORCA_BACKENDS, help=_ORCA_BACKEND_HELP)
     p.add_argument("--obstacles", default="1-10", help="LO-HI obstacle count per case (or N)")
     p.add_argument("--scenario", default="circle_crossing", choices=SCENARIOS, help="the scene layout")
     p.add_argument("--robots", type=_int_flag(MAX_ROBOTS), default=1, help="learned robots per scene (Algorithm 2)")
@@ -181,6 +186,7 @@ def _eval_config(args):
         sensing=args.sensing,
         lookahead=getattr(args, "lookahead", "received"),
         shared_intent=getattr(args, "shared_intent", False),
+        orca_backend=getattr(args, "orca_backend", "pyrvo"),
     )
 
 
@@ -439,11 +445,14 @@ def cmd_reproduce(args) -> int:
         flags.append(f"--sensing {args.sensing}")
     if args.lookahead != "received":
         flags.append(f"--lookahead {args.lookahead}")
+    if args.orca_backend != "pyrvo":
+        flags.append(f"--orca-backend {args.orca_backend}")
     command = " ".join(["daecrit reproduce", args.experiment, *(["--quick"] if args.quick else []), *flags,
                         f"--out {args.out}"])
     opts = ReproduceOptions(
         out=Path(args.out), quick=args.quick, checkpoint_dir=args.checkpoint_dir, defense_dir=args.defense_dir,
-        dae_history=args.dae_history, sensing=args.sensing, lookahead=args.lookahead, seed=args.seed, sets=args.sets, cases=args.cases,
+        dae_history=args.dae_history, sensing=args.sensing, lookahead=args.lookahead,
+        orca_backend=args.orca_backend, seed=args.seed, sets=args.sets, cases=args.cases,
         executor=args.executor,
         workers=args.workers, ray_address=args.ray_address, max_retries=args.max_retries,
         progress=not args.quiet, command=command,
@@ -575,6 +584,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--sensing", default="ideal", choices=SENSING, help=_SENSING_HELP + " (every row)")
     p.add_argument("--lookahead", default="received", choices=LOOKAHEADS,
                    help=_LOOKAHEAD_HELP + " (every learned-planner row; the tables say which)")
+    p.add_argument("--orca-backend", default="pyrvo", choices=ORCA_BACKENDS, help=_ORCA_BACKEND_HELP + " (every row)")
     p.add_argument("--seed", type=_int_flag(MAX_SEED), default=0, help="test-set seed")
     p.add_argument("--sets", type=_int_flag(MAX_SETS), default=None,
                    help="override the number of test sets of every table (default: the paper's, fewer with --quick)")

@@ -146,7 +146,9 @@ class EvalConfig:
     ones' chosen velocities (``planning.intent.SharedIntentPolicy``, docs/teams.md); omitted
     from ``to_dict`` when False. With the DAE it also puts ``announced_rows = robots - 1`` into
     ``defense_options`` (the teammates' announced velocities, ``evaluation.stack.team_defense_options``)
-    unless they set it, so result files and cell keys record it.
+    unless they set it, so result files and cell keys record it. ``orca_backend`` picks the ORCA
+    implementation of the obstacles and of the ORCA planner (``"pyrvo"``, the RVO2 reference and
+    default, omitted from ``to_dict``; ``"torch"``, docs/env.md).
     """
 
     planner: str = "orca"
@@ -175,6 +177,7 @@ class EvalConfig:
     extra: dict = field(default_factory=dict)
     sensing: Any = "ideal"
     lookahead: str = "received"
+    orca_backend: str = "pyrvo"
     shared_intent: bool = False
 
     def __post_init__(self):
@@ -218,6 +221,9 @@ class EvalConfig:
         _bool("robot_visible", self.robot_visible)
         _bool("per_case", self.per_case)
         _bool("shared_intent", self.shared_intent)
+        from ..envs.orca import check_orca_backend
+
+        check_orca_backend(self.orca_backend)
         if self.shared_intent and self.planner == "orca":
             raise ConfigError("shared_intent=True is not used by planner 'orca'; only the learned planners "
                               f"({', '.join(PLANNERS[1:])}) share their chosen actions")
@@ -282,4 +288,6 @@ class EvalConfig:
             del d["lookahead"]
         if not d["shared_intent"]:
             del d["shared_intent"]
+        if d["orca_backend"] == "pyrvo":
+            del d["orca_backend"]
         return d

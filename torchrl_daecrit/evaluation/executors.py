@@ -116,7 +116,8 @@ def run_cell(cell: dict, policy_cache: dict | None = None) -> dict:
     cfg = cell_config(cell)
     _check_weights(cell)
     # every field make_planner reads: cells that differ in any of them need their own policy
-    ident = (cfg.planner, cell.get("checkpoint"), cell.get("checkpoint_sha256"), cfg.lookahead, cfg.shared_intent)
+    ident = (cfg.planner, cell.get("checkpoint"), cell.get("checkpoint_sha256"), cfg.lookahead, cfg.shared_intent,
+             cfg.orca_backend)
     if policy_cache is not None and ident in policy_cache:
         policy, mode = policy_cache[ident]
     else:

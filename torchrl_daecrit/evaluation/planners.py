@@ -54,7 +54,7 @@ def weights_record(cfg: EvalConfig) -> dict:
 def make_planner(cfg: EvalConfig):
     """Return ``(policy, action_mode)`` for ``cfg.planner``."""
     if cfg.planner == "orca":
-        return OrcaPolicy(safety_space=0.0), "velocity"
+        return OrcaPolicy(safety_space=0.0, orca_backend=cfg.orca_backend), "velocity"
     from ..models.checkpoints import load_planner
     from ..planning.intent import acting_policy
 

@@ -133,6 +133,7 @@ def make_eval_env(cfg: EvalConfig, batch: int, action_mode: str, set_index: int 
         num_robots=cfg.robots,
         robot_visible=cfg.robot_visible,
         action_mode=action_mode,
+        orca_backend=cfg.orca_backend,
         **({"expose_next_state": True} if cfg.lookahead in NEXT_STATE_MODES else {}),
     )
     return make_stack(base, **eval_stack_kwargs(cfg, set_index))

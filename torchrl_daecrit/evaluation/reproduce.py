@@ -148,6 +148,8 @@ class ReproduceOptions:
         lookahead: the learned planners' lookahead mode (``received``, the deployable planner, or a
             PRIVILEGED mode that reads ground truth: docs/planner.md "Lookahead modes"); the rows'
             configs, the tables' notes and the JSON record a non-default one.
+        orca_backend: the ORCA implementation of every row (``pyrvo``, the reference, or ``torch``,
+            docs/env.md); the rows' configs record a non-default one.
         seed: test-set seed (test cases are disjoint from training episodes for every seed).
         sets, cases: override the sizes of every table.
         executor: :data:`~.executors.EXECUTORS` name.
@@ -166,6 +168,7 @@ class ReproduceOptions:
     dae_history: str = "oracle"
     sensing: str = "ideal"
     lookahead: str = "received"
+    orca_backend: str = "pyrvo"
     seed: int = 0
     sets: int | None = None
     cases: int | None = None
@@ -189,6 +192,9 @@ class ReproduceOptions:
         from ..planning.lookahead import check_lookahead
 
         self.lookahead = check_lookahead(self.lookahead)
+        from ..envs.orca import check_orca_backend
+
+        check_orca_backend(self.orca_backend)
         from .executors import EXECUTORS
 
         if self.executor not in EXECUTORS:
@@ -214,6 +220,8 @@ def _planner_row(opts: ReproduceOptions, planner: str, dae: bool) -> dict:
         row["sensing"] = opts.sensing
     if opts.lookahead != "received":
         row["lookahead"] = opts.lookahead
+    if opts.orca_backend != "pyrvo":
+        row["orca_backend"] = opts.orca_backend
     if dae:
         row.update(defense="dae", defense_checkpoint=str(opts.defense_dir / "dae.pt"), dae_history=opts.dae_history)
     return row
