@@ -110,14 +110,12 @@ def run_cell(cell: dict, policy_cache: dict | None = None) -> dict:
         cell: from :func:`make_cell`.
         policy_cache: optional dict reused across calls to keep loaded planners.
     """
-    from .planners import make_planner
+    from .planners import make_planner, planner_key
     from .protocol import evaluate_set
 
     cfg = cell_config(cell)
     _check_weights(cell)
-    # every field make_planner reads: cells that differ in any of them need their own policy
-    ident = (cfg.planner, cell.get("checkpoint"), cell.get("checkpoint_sha256"), cfg.lookahead, cfg.shared_intent,
-             cfg.orca_backend)
+    ident = (*planner_key(cfg), cell.get("checkpoint_sha256"))
     if policy_cache is not None and ident in policy_cache:
         policy, mode = policy_cache[ident]
     else:

@@ -18,7 +18,7 @@ from ..errors import ConfigError
 from ..resources import shipped_file, weights_entry
 from .config import EvalConfig
 
-__all__ = ["make_planner", "planner_checkpoint", "defense_checkpoint", "shipped_planner", "weights_record"]
+__all__ = ["make_planner", "planner_key", "planner_checkpoint", "defense_checkpoint", "shipped_planner", "weights_record"]
 
 
 def shipped_planner(planner: str, defense: str = "none") -> Path:
@@ -49,6 +49,14 @@ def weights_record(cfg: EvalConfig) -> dict:
     defense, Delorean).
     """
     return {"planner": weights_entry(planner_checkpoint(cfg)), "defense": weights_entry(defense_checkpoint(cfg))}
+
+
+def planner_key(cfg: EvalConfig) -> tuple:
+    """Every field of ``cfg`` that :func:`make_planner` builds its policy from (the checkpoint as the
+    path it resolves to): configs with equal keys and equal weight files get interchangeable
+    policies, so a policy cache keys on it (``executors.run_cell``)."""
+    path = planner_checkpoint(cfg)
+    return (cfg.planner, None if path is None else str(path), cfg.lookahead, cfg.shared_intent, cfg.orca_backend)
 
 
 def make_planner(cfg: EvalConfig):
