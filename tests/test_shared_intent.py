@@ -214,6 +214,32 @@ def test_announced_rows_make_the_teammates_prediction_exact():
     assert err0[..., :2][td0[K.OBS_MASK][..., :2]].max() > 0.05
 
 
+def test_a_teammate_missing_at_t_keeps_its_previous_velocity_in_the_slot():
+    """A dropped detection (NaN, as the sensing presets write it) has no announced velocity to read:
+    the slot falls back to v_{t-1} instead of the sanitised 0."""
+    from torchrl_daecrit.defenses.base import DefenseInput
+    from torchrl_daecrit.defenses.dae import DAEDefense
+
+    base = CrowdNavEnv(batch_size=1, num_robots=3, obstacles=(1, 1))
+    dae = make_stack(base, defense="dae", defense_options={"history": "oracle", "announced_rows": 2}).transform[-1]
+    seen = []
+    dae.model.correct = lambda p, v, r: seen.append(v.clone()) or r
+    N = 3
+    p_prev, v_prev = torch.zeros(1, N, 2), torch.tensor([[[0.5, 0.0], [0.0, 0.5], [0.3, 0.3]]])
+    vel = torch.tensor([[[0.9, 0.1], [0.0, 0.0], [1.0, 1.0]]])  # row 1 dropped: sanitised to 0
+    valid = torch.tensor([[True, False, True]])
+    inp = DefenseInput(received=torch.zeros(1, N, 2), pos=torch.zeros(1, N, 2), valid=valid, vel=vel,
+                       mask=torch.ones(1, N, dtype=torch.bool), t=torch.ones(1, N, dtype=torch.int64),
+                       inputs={K.TRUE_PREV_POS: p_prev, K.TRUE_PREV_VEL: v_prev},
+                       declared=frozenset(dae.in_keys))
+    assert isinstance(dae, DAEDefense)
+    dae.advance_state(inp, {"prev_recv": p_prev})
+    (slot,) = seen
+    torch.testing.assert_close(slot[0, 0], vel[0, 0])  # heard teammate: its announced velocity
+    torch.testing.assert_close(slot[0, 1], v_prev[0, 1])  # dropped teammate: v_{t-1}, not 0
+    torch.testing.assert_close(slot[0, 2], v_prev[0, 2])  # obstacle row: v_{t-1} (the paper's input)
+
+
 def test_shared_intent_gives_the_dae_the_announced_rows_in_evaluation_and_training():
     assert team_defense_options("dae", 4, True) == {"announced_rows": 3}
     assert team_defense_options("dae", 4, False) == {} == team_defense_options("dae", 1, True)

@@ -198,7 +198,10 @@ class DAEDefense(PositionDefense):
             p_prev, v_prev = state["prev_recv"], state["prev_vel"]
         if self.announced_rows:  # the teammates' announced velocity for the step into t
             n = self.announced_rows
-            v_prev = torch.cat([inp.vel[..., :n, :], v_prev[..., n:, :]], -2)
+            # a row missing at t (dropped detection, NaN/inf) keeps v_{t-1}: its sanitised
+            # velocity reads 0, which would pin the prediction to p_{t-1}
+            heard = inp.valid[..., :n].unsqueeze(-1)
+            v_prev = torch.cat([torch.where(heard, inp.vel[..., :n, :], v_prev[..., :n, :]), v_prev[..., n:, :]], -2)
         pred = p_prev + self.dt * v_prev
         p_in = torch.where(inp.valid.unsqueeze(-1), inp.pos, pred)
         dtype = next(self.model.parameters()).dtype
