@@ -17,7 +17,13 @@ action the robot picks (one of the 81), and reports:
 * ``value_margin_at_flip``: the gap between the best and the second-best action value at that
   decision under the pyrvo run (a near tie shows that a rounding-level input difference was
   enough to flip the choice);
-* the two outcomes and the step each episode ended.
+* ``jump``: the first decision at which the worlds are more than 1e-4 m apart, the gap before
+  and there, the agent responsible and, for an obstacle, its ORCA velocity recomputed on the
+  first run's state by a fresh pyrvo simulator and by the torch backend in float64 and float32
+  (with its linearProgram3 and collision-branch flags);
+* the two outcomes and the number of decisions of each episode.
+
+The traced action is the first robot's (teams are traced through robot 0).
 
 Usage::
 
