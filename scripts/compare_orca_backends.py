@@ -45,7 +45,8 @@ from torchrl_daecrit import keys as K
 from torchrl_daecrit.evaluation import executors, protocol
 from torchrl_daecrit.evaluation.planners import make_planner
 
-_IGNORED = ("orca_backend", "checkpoint", "defense_checkpoint")
+#: Left out when pairing cells: the backend, and the paths the cell key also leaves out (SHA-256 fields stay).
+_IGNORED = ("orca_backend", *executors._PATH_FIELDS)
 
 
 def _load(run_dir: str) -> dict[str, dict]:
@@ -166,7 +167,7 @@ def trace_case(cell: dict, case: int, backends=("pyrvo", "torch"), jump_m: float
     jump = next((t for t in range(n) if gap[t] > jump_m), None)
     at_jump = None
     if jump is not None:
-        agent = int(gaps[jump].argmax()) - 1  # obstacle index (-1: the robot itself)
+        agent = int(gaps[jump].argmax()) - env_a.K  # obstacle index (negative: one of the K robots, recorded first)
         at_jump = {"step": jump, "gap_m": gap[jump], "gap_before_m": gap[jump - 1], "agent": agent}
         if agent >= 0 and not cell.get("robot_visible"):
             pos, vel, goal = ta.obstacles[jump - 1]
@@ -213,7 +214,7 @@ def main(argv=None) -> int:
                 j = t["jump"]
                 if j:
                     print(f"      gap > 1e-4 m first at step {j['step']} ({j['gap_before_m']:.1e} -> {j['gap_m']:.1e} m), "
-                          f"agent {j['agent']} (-1 = robot)")
+                          f"agent {j['agent']} (negative = a robot)")
                     rec = j.get("recomputed_on_pyrvo_state")
                     if rec:
                         sp = ", ".join(f"{k} {v:.4f}" for k, v in rec["speed"].items())
