@@ -81,6 +81,23 @@ def test_dropout_rate_nan_and_detected_flag():
     assert not det[~real].any() and (td[K.OBS_POS][~real] == 77.0).all()  # padding: not a measurement, untouched
 
 
+def test_dropout_start_keeps_every_detection_before_it_and_the_same_draws_after():
+    def run(spec):
+        env = TransformedEnv(CrowdNavEnv(batch_size=8, obstacles=(5, 10), seed=3), make_sensing(spec, seed=1))
+        stop = lambda td: td.set(K.ACTION, torch.zeros(*td.batch_size, dtype=torch.long))  # noqa: E731
+        td = env.rollout(5, stop, break_when_any_done=False)
+        return td[K.OBS_DETECTED], td["next", K.OBS_DETECTED], td[K.OBS_MASK]
+
+    det_a, nxt_a, mask = run({"preset": "lidar", "dropout": 0.3})
+    det_b, nxt_b, _ = run({"preset": "lidar", "dropout": 0.3, "dropout_start": 1})
+    assert (mask[:, 0] & ~det_a[:, 0]).any()           # without it, entries drop at reset
+    assert torch.equal(det_b[:, 0], mask[:, 0])         # with it, every real entry is detected at reset
+    assert torch.equal(nxt_a, nxt_b)                    # the later draws are the same
+    assert (mask[:, 0] & ~nxt_b[:, 0]).any()            # and entries drop from step 1 on
+    with pytest.raises(ConfigError, match="dropout_start"):
+        Dropout(0.1, start=-1)
+
+
 def test_latency_is_exactly_k_steps_of_the_truth():
     k = 3
     env = TransformedEnv(LinearMockCrowd(batch_size=2, n=4, seed=0), Latency(k, seed=0))
@@ -130,6 +147,7 @@ def test_presets_and_make_sensing():
     ({"bogus": 1}, ["'bogus'", "sigma_pos"]),
     ({"sigma_pos": -1}, ["sigma_pos", "-1"]),
     ({"latency": 1.5}, ["latency", "1.5"]),
+    ({"preset": "lidar", "dropout_start": 0.5}, ["dropout_start", "0.5"]),
     ({"preset": "nope"}, ["'nope'"]),
     (3, ["3", "preset name"]),
 ])

@@ -32,11 +32,13 @@ SENSING_KEYS = {
     "latency": "delay in steps (int >= 0; 0 = none)",
     "range": "detection range in m (> 0; null = unlimited)",
     "dropout": "per-step probability that a detection is missing",
+    "dropout_start": "first step index at which a detection can be missing (int >= 0; 1 = every neighbour "
+                     "is acquired at reset, as by a robot that scans before it departs)",
     "velocity_bias": "SD per axis (m/s) of a per-episode, per-obstacle velocity bias",
     "sigma_pos": "position noise SD per axis (m), fresh each step",
     "sigma_vel": "velocity noise SD per axis (m/s), fresh each step",
 }
-_OFF = {"latency": 0, "range": None, "dropout": 0.0, "velocity_bias": 0.0, "sigma_pos": 0.0, "sigma_vel": 0.0}
+_OFF = {"latency": 0, "range": None, "dropout": 0.0, "dropout_start": 0, "velocity_bias": 0.0, "sigma_pos": 0.0, "sigma_vel": 0.0}
 #: The named presets (typical sensor values, not a product's guarantee; docs/sensing.md).
 PRESETS: dict[str, dict[str, Any]] = {
     IDEAL: {},
@@ -89,7 +91,7 @@ def _build(p: Mapping[str, Any], seed: int | None, prefix: str = "sensing") -> l
         out.append(Latency(lat, state_prefix=f"{prefix}_latency"))
     if p["range"] is not None:
         out.append(RangeLimit(p["range"], state_prefix=f"{prefix}_range"))
-    drop = Dropout(p["dropout"], state_prefix=f"{prefix}_dropout")
+    drop = Dropout(p["dropout"], start=p["dropout_start"], state_prefix=f"{prefix}_dropout")
     if drop.probability > 0:
         out.append(drop)
     bias = VelocityBias(p["velocity_bias"], state_prefix=f"{prefix}_velocity")
