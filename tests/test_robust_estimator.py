@@ -111,6 +111,51 @@ def test_white_noise_attack_from_step_zero_averages_out():
     assert err < 0.25 * err_raw, (float(err), float(err_raw))
 
 
+def _noisy(pos, vel, seed, attack_sd=0.0, start=1):
+    g = torch.Generator().manual_seed(seed)
+    p = pos + 0.05 * torch.randn(pos.shape, generator=g, dtype=torch.float64)
+    p[start:] += attack_sd * torch.randn(p[start:].shape, generator=g, dtype=torch.float64)
+    return p, vel + 0.1 * torch.randn(vel.shape, generator=g, dtype=torch.float64)
+
+
+def _err(out, pos, steps):
+    return (torch.stack([out[t][K.OBS_POS] for t in steps]).double() - pos[list(steps)]).norm(dim=-1).mean().item()
+
+
+def test_white_fuse_uses_a_noise_attack_from_step_one_and_keeps_its_sigma_honest():
+    pos, vel = _cv_target(60, 400)
+    recv, v = _noisy(pos, vel, seed=5, attack_sd=1.0)  # biased N(0, I) on lidar noise from step 1
+    plain = _run(RobustTracker(LIDAR, radius_k=0.0), recv, v)
+    fused = _run(RobustTracker(LIDAR, radius_k=0.0, white_fuse=True), recv, v)
+    late = range(40, 60)
+    # Dead reckoning on 0.1 m/s velocity noise drifts; fusing the 1 m scatter with its own spread bounds the error.
+    assert _err(fused, pos, late) < 0.7 * _err(plain, pos, late), (_err(fused, pos, late), _err(plain, pos, late))
+    # The reported per-axis SD matches the actual error (mean norm of a 2-D Gaussian = 1.25 sigma).
+    sigma = torch.stack([fused[t]["rt_sigma"] for t in late]).mean().item()
+    assert 0.7 < _err(fused, pos, late) / (1.2533 * sigma) < 1.4, (_err(fused, pos, late), sigma)
+
+
+@pytest.mark.parametrize("attack", ["clean", "zero", "ghost", "scale"])
+def test_white_fuse_leaves_honest_noise_and_deterministic_attacks_alone(attack):
+    pos, vel = _cv_target(50, 100)
+    recv, v = _noisy(pos, vel, seed=6)
+    if attack == "zero":
+        recv[1:] = 0.0
+    elif attack == "ghost":
+        recv[1:] += torch.tensor([1.0, 0.0], dtype=torch.float64)
+    elif attack == "scale":
+        recv[1:] *= 1.25
+    plain = _run(RobustTracker(LIDAR), recv, v)
+    fused = _run(RobustTracker(LIDAR, white_fuse=True), recv, v)
+    for a, b in zip(plain, fused):
+        assert torch.equal(a[K.OBS_POS], b[K.OBS_POS]) and torch.equal(a[K.OBS_RADIUS], b[K.OBS_RADIUS])
+
+
+def test_white_fuse_must_be_a_bool():
+    with pytest.raises(ConfigError, match="white_fuse.*'yes'"):
+        RobustTracker(LIDAR, white_fuse="yes")
+
+
 def test_missing_detections_coast_with_growing_uncertainty():
     pos, vel = _cv_target(20, 3)
     recv, rv = pos.clone(), vel.clone()

@@ -69,6 +69,15 @@ V_PREF = 1.0
 V_MAX_FACTOR = 2.0
 #: Position variance (m²) of an entry with no fix yet.
 NO_FIX_VAR = 1e4
+#: ``white_fuse``: the received positions' spread (per-axis variance around the fallback average) must exceed
+#: this many times the sensor's sigma_pos² before a white scatter counts as a noise attack (3 SD per axis).
+WHITE_SPREAD = 9.0
+#: ``white_fuse``: received positions needed before the scatter's whiteness is trusted (the lag-1 statistic
+#: of the first residuals is biased towards "white" by its zero start), and the largest lag-1
+#: autocorrelation that counts as white (an EWMA of white residuals scatters about 0 with SD ~0.2; a
+#: deterministic attack's residuals sit near 1).
+WHITE_MIN_N = 8
+WHITE_LAG1 = 0.25
 _PARAM_NAMES = ("sigma_pos", "sigma_vel", "sigma_acc", "gate", "dv_max", "bias_gate")
 
 
@@ -153,6 +162,10 @@ class RobustTracker(PositionDefense):
         radius_k, radius_cap: ``OBS_RADIUS += min(radius_k * sigma, radius_cap)``
             (m); ``radius_k=0`` leaves the radii unchanged.
         bias_alpha: EWMA rate of the innovation-bias test.
+        white_fuse: fuse the rejected measurements of a confirmed track that keeps rejecting
+            when their residuals look like white noise, with R set to their measured spread
+            (a zero-mean noise attack still carries the position; docs/robust-estimator.md
+            "White residuals"). Off by default, so the documented tables stay as measured.
         dt, max_abs, state_prefix: see :class:`PositionDefense`.
 
     State (prefix ``rt``): ``x`` [4], ``P`` [4, 4] (the filter), ``hits`` /
@@ -167,7 +180,11 @@ class RobustTracker(PositionDefense):
 
     def __init__(self, params: RobustParams | None = None, *, table: Mapping[str, RobustParams] | None = None,
                  sensing="ideal", confirm: int = 3, reacquire: int = 6, reacquire_window: int = 20,
-                 radius_k: float = 2.0, radius_cap: float = 0.3, bias_alpha: float = 0.1, **kwargs) -> None:
+                 radius_k: float = 2.0, radius_cap: float = 0.3, bias_alpha: float = 0.1, white_fuse: bool = False,
+                 **kwargs) -> None:
+        if not isinstance(white_fuse, bool):
+            raise ConfigError(f"white_fuse must be true or false, got {white_fuse!r}")
+        self.white_fuse = white_fuse  # before the base class reads the state keys
         super().__init__(**kwargs)
         if params is None:
             params = self._pick(table, sensing)
@@ -216,7 +233,8 @@ class RobustTracker(PositionDefense):
         return {"x": ((4,), f), "P": ((4, 4), f), "hits": ((), i), "miss": ((), i), "confirmed": ((), b),
                 "ch": ((2,), f), "ch_hits": ((), i), "starts": ((), i), "jw": ((), b), "bias": ((2,), f),
                 "avg": ((2,), f), "avg_n": ((), f),
-                "avg_var": ((), f), "avg_e": ((2,), f), "avg_c": ((), f), "sigma": ((), f)}
+                "avg_var": ((), f), "avg_e": ((2,), f), "avg_c": ((), f), "sigma": ((), f),
+                **({"wm": ((), b)} if self.white_fuse else {})}
 
     def _measure(self, inp: DefenseInput):
         """(z_p, p_ok, z_v, v_ok) in float64; missing / non-finite / impossible entries are not ok."""
@@ -260,7 +278,8 @@ class RobustTracker(PositionDefense):
                 "avg_var": torch.full(shape, self.params.sigma_pos ** 2, **f64),
                 "avg_e": torch.zeros(*shape, 2, **f64), "avg_c": torch.zeros(shape, **f64),
                 "sigma": torch.where(p_ok, torch.full(shape, self.params.sigma_pos, **f64),
-                                     torch.full(shape, math.sqrt(NO_FIX_VAR), **f64))}
+                                     torch.full(shape, math.sqrt(NO_FIX_VAR), **f64)),
+                **({"wm": torch.zeros(shape, dtype=torch.bool, device=z_p.device)} if self.white_fuse else {})}
 
     # ------------------------------------------------------------------ filter
     def step_filter(self, state: dict, z_p, p_ok, z_v, v_ok, t=None) -> tuple[torch.Tensor, dict, dict]:
@@ -313,6 +332,19 @@ class RobustTracker(PositionDefense):
         bias_stat = (bias * bias).sum(-1) * ((2 - a) / a)
         biased = bias_stat > p.bias_gate
         accept = p_ok & (nis <= p.gate) & ~biased
+        white_mode = torch.zeros_like(accept)
+        if self.white_fuse:
+            # A track whose received positions (around the fallback average, up to t-1, at least
+            # WHITE_MIN_N of them) scatter like white noise far wider than the sensor's: a zero-mean noise
+            # attack. Its measurements still locate the obstacle, with the spread measured on them, so every
+            # one is fused with that R (gated by it) instead of the sensor's. Deterministic attacks leave
+            # correlated residuals and stay rejected.
+            # Hysteresis: a track in this mode stays in it while the lag-1 autocorrelation is below 0.5.
+            lag1 = torch.where(state["wm"], torch.full_like(state["avg_var"], 0.5),
+                               torch.full_like(state["avg_var"], WHITE_LAG1))
+            white_mode = ((state["avg_n"] >= WHITE_MIN_N) & (state["avg_c"] < lag1 * state["avg_var"])
+                          & (state["avg_var"] > WHITE_SPREAD * p.sigma_pos ** 2))
+            accept = accept & ~white_mode
         # Huber weight: inside the gate, beyond HUBER, the measurement counts as if noisier.
         d = nis.sqrt()
         inflate = torch.clamp(d / HUBER, min=1.0)
@@ -323,6 +355,17 @@ class RobustTracker(PositionDefense):
         au = accept.unsqueeze(-1)
         x = torch.where(au, x_p, x)
         P = torch.where(au.unsqueeze(-1), 0.5 * (P_p + P_p.mT), P)
+        fused = torch.zeros_like(accept)
+        if self.white_fuse:
+            S_w = P[..., :2, :2] + state["avg_var"][..., None, None] * eye
+            w_w = torch.linalg.solve_triangular(torch.linalg.cholesky(S_w), y.unsqueeze(-1), upper=False).squeeze(-1)
+            fused = p_ok & white_mode & ((w_w * w_w).sum(-1) <= p.gate)
+            K_w = torch.linalg.solve(S_w, P[..., :2, :]).mT
+            x_w = x + (K_w @ y.unsqueeze(-1)).squeeze(-1)
+            P_w = P - K_w @ P[..., :2, :]
+            fu = fused.unsqueeze(-1)
+            x = torch.where(fu, x_w, x)
+            P = torch.where(fu.unsqueeze(-1), 0.5 * (P_w + P_w.mT), P)
         # --- track management: confirmation, challenger, re-acquisition
         confirmed = state["confirmed"]
         hits = torch.where(accept, state["hits"] + 1,
@@ -395,8 +438,10 @@ class RobustTracker(PositionDefense):
                "starts": starts, "jw": junk_white & ~swap,
                "bias": bias, "avg": avg, "avg_n": n, "avg_var": avg_var, "avg_e": avg_e, "avg_c": avg_c,
                "sigma": sigma}
+        if self.white_fuse:
+            new["wm"] = white_mode
         return est, new, {"nis": nis, "accept": accept, "tested": p_ok, "swap": swap, "use_avg": use_avg,
-                          "bias_stat": bias_stat}
+                          "bias_stat": bias_stat, "fused": fused}
 
     def advance_state(self, inp: DefenseInput, state):
         z_p, p_ok, z_v, v_ok = self._measure(inp)
@@ -439,4 +484,4 @@ class RobustTracker(PositionDefense):
 
     def __repr__(self) -> str:
         return (f"RobustTracker({self.params!r}, confirm={self.confirm}, radius_k={self.radius_k}, "
-                f"radius_cap={self.radius_cap})")
+                f"radius_cap={self.radius_cap}" + (", white_fuse=True)" if self.white_fuse else ")"))
