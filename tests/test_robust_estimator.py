@@ -156,6 +156,22 @@ def test_white_fuse_must_be_a_bool():
         RobustTracker(LIDAR, white_fuse="yes")
 
 
+def test_reconfirm_keeps_a_lost_track_from_being_captured_where_the_attack_crosses_the_truth():
+    pos, vel = _cv_target(50, 200)  # passes through (0, 0) at t ~ 13
+    recv, v = _noisy(pos, vel, seed=7)
+    recv[1:] = 0.0  # zero replacement from step 1: the received point meets the truth once
+    plain = _run(RobustTracker(LIDAR), recv, v)
+    held = _run(RobustTracker(LIDAR, reconfirm=3), recv, v)
+    late = range(20, 50)
+    assert _err(held, pos, late) < 0.7 * _err(plain, pos, late), (_err(held, pos, late), _err(plain, pos, late))
+    # Honest noise never loses a track, so the option changes nothing there.
+    recv, v = _noisy(pos, vel, seed=8)
+    for a, b in zip(_run(RobustTracker(LIDAR), recv, v), _run(RobustTracker(LIDAR, reconfirm=3), recv, v)):
+        assert torch.equal(a[K.OBS_POS], b[K.OBS_POS])
+    with pytest.raises(ConfigError, match="reconfirm.*-1"):
+        RobustTracker(LIDAR, reconfirm=-1)
+
+
 def test_missing_detections_coast_with_growing_uncertainty():
     pos, vel = _cv_target(20, 3)
     recv, rv = pos.clone(), vel.clone()

@@ -65,6 +65,8 @@ CASES: dict[str, Callable[[], Transform]] = {
     **{f"defense_{n}": (lambda n=n: make_defense(n)) for n in DEFENSE_NAMES if n != "dae"},
     **{f"defense_dae_{h}": (lambda h=h: make_defense("dae", history=h)) for h in ("oracle", "received", "recursive")},
     "defense_robust_lidar": lambda: make_defense("robust", sensing="lidar"),
+    "defense_robust_lidar_white_fuse_reconfirm": lambda: make_defense("robust", sensing="lidar", white_fuse=True,
+                                                                      reconfirm=3),
     "sensing_noise": lambda: GaussianNoise(sigma_pos=0.1, sigma_vel=0.1, seed=0),
     "sensing_velocity_bias": lambda: VelocityBias(0.2, seed=0),
     "sensing_dropout": lambda: Dropout(0.3, seed=0),

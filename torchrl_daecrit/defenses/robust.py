@@ -166,6 +166,10 @@ class RobustTracker(PositionDefense):
             when their residuals look like white noise, with R set to their measured spread
             (a zero-mean noise attack still carries the position; docs/robust-estimator.md
             "White residuals"). Off by default, so the documented tables stay as measured.
+        reconfirm: after ``confirm`` consecutive rejections the track is *lost*: it then accepts
+            a measurement again only once ``reconfirm`` consecutive ones pass the gate (a
+            deterministic attack that passes close to the truth for a step or two is not
+            let in). 0 (the default) turns this off.
         dt, max_abs, state_prefix: see :class:`PositionDefense`.
 
     State (prefix ``rt``): ``x`` [4], ``P`` [4, 4] (the filter), ``hits`` /
@@ -181,10 +185,13 @@ class RobustTracker(PositionDefense):
     def __init__(self, params: RobustParams | None = None, *, table: Mapping[str, RobustParams] | None = None,
                  sensing="ideal", confirm: int = 3, reacquire: int = 6, reacquire_window: int = 20,
                  radius_k: float = 2.0, radius_cap: float = 0.3, bias_alpha: float = 0.1, white_fuse: bool = False,
-                 **kwargs) -> None:
+                 reconfirm: int = 0, **kwargs) -> None:
         if not isinstance(white_fuse, bool):
             raise ConfigError(f"white_fuse must be true or false, got {white_fuse!r}")
+        if isinstance(reconfirm, bool) or not isinstance(reconfirm, int) or not 0 <= reconfirm <= 100:
+            raise ConfigError(f"reconfirm must be an int in [0, 100] (steps; 0 = off), got {reconfirm!r}")
         self.white_fuse = white_fuse  # before the base class reads the state keys
+        self.reconfirm = reconfirm
         super().__init__(**kwargs)
         if params is None:
             params = self._pick(table, sensing)
@@ -234,7 +241,8 @@ class RobustTracker(PositionDefense):
                 "ch": ((2,), f), "ch_hits": ((), i), "starts": ((), i), "jw": ((), b), "bias": ((2,), f),
                 "avg": ((2,), f), "avg_n": ((), f),
                 "avg_var": ((), f), "avg_e": ((2,), f), "avg_c": ((), f), "sigma": ((), f),
-                **({"wm": ((), b)} if self.white_fuse else {})}
+                **({"wm": ((), b)} if self.white_fuse else {}),
+                **({"lost": ((), b), "rej": ((), i), "rehits": ((), i)} if self.reconfirm else {})}
 
     def _measure(self, inp: DefenseInput):
         """(z_p, p_ok, z_v, v_ok) in float64; missing / non-finite / impossible entries are not ok."""
@@ -279,7 +287,9 @@ class RobustTracker(PositionDefense):
                 "avg_e": torch.zeros(*shape, 2, **f64), "avg_c": torch.zeros(shape, **f64),
                 "sigma": torch.where(p_ok, torch.full(shape, self.params.sigma_pos, **f64),
                                      torch.full(shape, math.sqrt(NO_FIX_VAR), **f64)),
-                **({"wm": torch.zeros(shape, dtype=torch.bool, device=z_p.device)} if self.white_fuse else {})}
+                **({"wm": torch.zeros(shape, dtype=torch.bool, device=z_p.device)} if self.white_fuse else {}),
+                **({"lost": torch.zeros(shape, dtype=torch.bool, device=z_p.device),
+                    "rej": torch.zeros(shape, **i64), "rehits": torch.zeros(shape, **i64)} if self.reconfirm else {})}
 
     # ------------------------------------------------------------------ filter
     def step_filter(self, state: dict, z_p, p_ok, z_v, v_ok, t=None) -> tuple[torch.Tensor, dict, dict]:
@@ -345,6 +355,18 @@ class RobustTracker(PositionDefense):
             white_mode = ((state["avg_n"] >= WHITE_MIN_N) & (state["avg_c"] < lag1 * state["avg_var"])
                           & (state["avg_var"] > WHITE_SPREAD * p.sigma_pos ** 2))
             accept = accept & ~white_mode
+        held = torch.zeros_like(accept)
+        if self.reconfirm:
+            # A lost track (``confirm`` rejections in a row) takes measurements again only after
+            # ``reconfirm`` consecutive ones passed the gate; a missing measurement does not break the run.
+            gated = accept
+            rehits = torch.where(gated, state["rehits"] + 1,
+                                 torch.where(p_ok, torch.zeros_like(state["rehits"]), state["rehits"]))
+            accept = gated & (~state["lost"] | (rehits >= self.reconfirm))
+            held = gated & ~accept
+            rej = torch.where(p_ok & ~gated, state["rej"] + 1,
+                              torch.where(gated, torch.zeros_like(state["rej"]), state["rej"]))
+            lost = torch.where(accept, torch.zeros_like(state["lost"]), state["lost"] | (rej >= self.confirm))
         # Huber weight: inside the gate, beyond HUBER, the measurement counts as if noisier.
         d = nis.sqrt()
         inflate = torch.clamp(d / HUBER, min=1.0)
@@ -372,7 +394,7 @@ class RobustTracker(PositionDefense):
                            torch.where(confirmed, state["hits"], torch.zeros_like(state["hits"])))
         miss = torch.where(accept, torch.zeros_like(state["miss"]), state["miss"] + 1)
         confirmed = confirmed | (hits >= self.confirm)
-        reject = p_ok & ~accept
+        reject = p_ok & ~accept & ~held  # a held measurement passed the gate: it starts no challenger
         # The challenger is its chain's first measurement, dead-reckoned (not averaged): a static point
         # (zero) or a wrong-scale copy drifts away from it linearly in the chain's length.
         ch_pred = state["ch"] + dt * x[..., 2:]
@@ -440,6 +462,8 @@ class RobustTracker(PositionDefense):
                "sigma": sigma}
         if self.white_fuse:
             new["wm"] = white_mode
+        if self.reconfirm:
+            new.update(lost=lost & ~swap, rej=rej, rehits=rehits)
         return est, new, {"nis": nis, "accept": accept, "tested": p_ok, "swap": swap, "use_avg": use_avg,
                           "bias_stat": bias_stat, "fused": fused}
 
@@ -484,4 +508,5 @@ class RobustTracker(PositionDefense):
 
     def __repr__(self) -> str:
         return (f"RobustTracker({self.params!r}, confirm={self.confirm}, radius_k={self.radius_k}, "
-                f"radius_cap={self.radius_cap}" + (", white_fuse=True)" if self.white_fuse else ")"))
+                f"radius_cap={self.radius_cap}" + (", white_fuse=True" if self.white_fuse else "")
+                + (f", reconfirm={self.reconfirm})" if self.reconfirm else ")"))
