@@ -1,7 +1,8 @@
-# The robust tracker with and without fusing white rejected residuals (docs/robust-estimator.md "White
-# residuals"), in front of the planner trained with lidar noise and attacks behind it; the conditions of
-# recipes/sweeps/robust_sensing.yaml (lidar, 1 set x 200 cases, 1..10 obstacles, test seed 23, the
-# attacks from step 1, their step-0 versions and a burst). The `robust` column repeats that sweep's cells.
+# The robust tracker with and without fusing white rejected residuals and re-confirming lost tracks
+# (docs/robust-estimator.md "White residuals", "Lost tracks"), in front of the planner trained with
+# lidar noise and attacks behind it. The conditions of recipes/sweeps/robust_sensing.yaml: lidar,
+# 1 set x 200 cases, 1..10 obstacles, test seed 23, the attacks from step 1, a step-0 version and a
+# burst. The `robust` column repeats that sweep's cells.
 #   daecrit sweep recipes/sweeps/robust_white_fuse.yaml --out out/sweep_robust_white_fuse --executor processes --workers 2
 name: robust_white_fuse
 planners:
@@ -9,6 +10,7 @@ planners:
 defenses:
   - {name: robust, label: robust}
   - {name: robust, options: {white_fuse: true}, label: "robust, white_fuse"}
+  - {name: robust, options: {white_fuse: true, reconfirm: 3}, label: "robust, white_fuse, reconfirm 3"}
 attacks:
   - {name: none, label: clean}
   - {name: biased, scale: 1.0, label: biased}
