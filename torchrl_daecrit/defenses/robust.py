@@ -162,10 +162,11 @@ class RobustTracker(PositionDefense):
         radius_k, radius_cap: ``OBS_RADIUS += min(radius_k * sigma, radius_cap)``
             (m); ``radius_k=0`` leaves the radii unchanged.
         bias_alpha: EWMA rate of the innovation-bias test.
-        white_fuse: fuse the rejected measurements of a confirmed track that keeps rejecting
-            when their residuals look like white noise, with R set to their measured spread
-            (a zero-mean noise attack still carries the position; docs/robust-estimator.md
-            "White residuals"). Off by default, so the documented tables stay as measured.
+        white_fuse: when an entry's received positions scatter around the fallback average like
+            white noise far wider than the sensor's (a zero-mean noise attack, which still
+            carries the position), fuse every measurement with R set to that measured spread
+            instead of gating it against the sensor's R (docs/robust-estimator.md, design
+            item 10). Off by default, so the documented tables stay as measured.
         reconfirm: after ``confirm`` consecutive rejections the track is *lost*: it then accepts
             a measurement again only once ``reconfirm`` consecutive ones pass the gate (a
             deterministic attack that passes close to the truth for a step or two is not

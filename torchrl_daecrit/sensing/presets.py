@@ -38,7 +38,8 @@ SENSING_KEYS = {
     "sigma_pos": "position noise SD per axis (m), fresh each step",
     "sigma_vel": "velocity noise SD per axis (m/s), fresh each step",
 }
-_OFF = {"latency": 0, "range": None, "dropout": 0.0, "dropout_start": 0, "velocity_bias": 0.0, "sigma_pos": 0.0, "sigma_vel": 0.0}
+_OFF = {"latency": 0, "range": None, "dropout": 0.0, "dropout_start": 0, "velocity_bias": 0.0, "sigma_pos": 0.0,
+        "sigma_vel": 0.0}
 #: The named presets (typical sensor values, not a product's guarantee; docs/sensing.md).
 PRESETS: dict[str, dict[str, Any]] = {
     IDEAL: {},
