@@ -125,6 +125,15 @@ class RobustParams:
         return "RobustParams(" + ", ".join(f"{n}={getattr(self, n):.6g}" for n in _PARAM_NAMES) + ")"
 
 
+def _position_update(x, P, y, S, where):
+    """Kalman update of the state ``(x, P)`` by the position innovation ``y`` of covariance ``S``, where ``where``."""
+    K = torch.linalg.solve(S, P[..., :2, :]).mT  # [.., 4, 2] = P Hᵀ S⁻¹
+    x_new = x + (K @ y.unsqueeze(-1)).squeeze(-1)
+    P_new = P - K @ P[..., :2, :]
+    return (torch.where(where.unsqueeze(-1), x_new, x),
+            torch.where(where[..., None, None], 0.5 * (P_new + P_new.mT), P))
+
+
 def save_param_table(path: str | os.PathLike, table: Mapping[str, RobustParams], meta: dict | None = None) -> None:
     """Writes ``{preset: RobustParams}`` as one checkpoint (atomic; float64 tensor, exact reload)."""
     names = list(table)
@@ -371,24 +380,13 @@ class RobustTracker(PositionDefense):
         # Huber weight: inside the gate, beyond HUBER, the measurement counts as if noisier.
         d = nis.sqrt()
         inflate = torch.clamp(d / HUBER, min=1.0)
-        S_h = P[..., :2, :2] + R_p * inflate[..., None, None]
-        K_p = torch.linalg.solve(S_h, P[..., :2, :]).mT
-        x_p = x + (K_p @ y.unsqueeze(-1)).squeeze(-1)
-        P_p = P - K_p @ P[..., :2, :]
-        au = accept.unsqueeze(-1)
-        x = torch.where(au, x_p, x)
-        P = torch.where(au.unsqueeze(-1), 0.5 * (P_p + P_p.mT), P)
+        x, P = _position_update(x, P, y, P[..., :2, :2] + R_p * inflate[..., None, None], accept)
         fused = torch.zeros_like(accept)
         if self.white_fuse:
             S_w = P[..., :2, :2] + state["avg_var"][..., None, None] * eye
             w_w = torch.linalg.solve_triangular(torch.linalg.cholesky(S_w), y.unsqueeze(-1), upper=False).squeeze(-1)
             fused = p_ok & white_mode & ((w_w * w_w).sum(-1) <= p.gate)
-            K_w = torch.linalg.solve(S_w, P[..., :2, :]).mT
-            x_w = x + (K_w @ y.unsqueeze(-1)).squeeze(-1)
-            P_w = P - K_w @ P[..., :2, :]
-            fu = fused.unsqueeze(-1)
-            x = torch.where(fu, x_w, x)
-            P = torch.where(fu.unsqueeze(-1), 0.5 * (P_w + P_w.mT), P)
+            x, P = _position_update(x, P, y, S_w, fused)
         # --- track management: confirmation, challenger, re-acquisition
         confirmed = state["confirmed"]
         hits = torch.where(accept, state["hits"] + 1,
