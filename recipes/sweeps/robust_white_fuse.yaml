@@ -2,7 +2,8 @@
 # (docs/robust-estimator.md "White residuals", "Lost tracks"), in front of the planner trained with
 # lidar noise and attacks behind it. The conditions of recipes/sweeps/robust_sensing.yaml: lidar,
 # 1 set x 200 cases, 1..10 obstacles, test seed 23, the attacks from step 1, a step-0 version and a
-# burst. The `robust` column repeats that sweep's cells.
+# burst. The `robust` column repeats that sweep's cells. Test seed 31 repeats the grid on cases that
+# no development step of either option saw.
 #   daecrit sweep recipes/sweeps/robust_white_fuse.yaml --out out/sweep_robust_white_fuse --executor processes --workers 2
 name: robust_white_fuse
 planners:
@@ -27,7 +28,7 @@ attacks:
   - {name: biased, scale: 2.0, label: "biased(2)"}
   - {name: biased, scale: 1.0, start: 0, end: 5, label: "biased@0-5"}
 obstacles: [1-10]
-seeds: [23]
+seeds: [23, 31]
 sets: 1
 cases: 200
 sensing: lidar
