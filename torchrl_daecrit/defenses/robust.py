@@ -125,6 +125,11 @@ class RobustParams:
         return "RobustParams(" + ", ".join(f"{n}={getattr(self, n):.6g}" for n in _PARAM_NAMES) + ")"
 
 
+def _whiten(y, S):
+    """``L⁻¹ y`` for ``S = L Lᵀ`` (Cholesky): the innovation ``y`` whitened by its covariance; ``|w|² = yᵀ S⁻¹ y``."""
+    return torch.linalg.solve_triangular(torch.linalg.cholesky(S), y.unsqueeze(-1), upper=False).squeeze(-1)
+
+
 def _position_update(x, P, y, S, where):
     """Kalman update of the state ``(x, P)`` by the position innovation ``y`` of covariance ``S``, where ``where``."""
     K = torch.linalg.solve(S, P[..., :2, :]).mT  # [.., 4, 2] = P Hᵀ S⁻¹
@@ -343,8 +348,7 @@ class RobustTracker(PositionDefense):
         R_p = p.sigma_pos ** 2 * torch.eye(2, dtype=torch.float64, device=dev)
         S = P[..., :2, :2] + R_p
         y = z_p - x[..., :2]
-        L = torch.linalg.cholesky(S)
-        w = torch.linalg.solve_triangular(L, y.unsqueeze(-1), upper=False).squeeze(-1)  # whitened innovation
+        w = _whiten(y, S)  # whitened innovation
         nis = (w * w).sum(-1)
         a = self.bias_alpha
         w_clip = w * torch.clamp(3.0 / torch.linalg.vector_norm(w, dim=-1, keepdim=True).clamp_min(1e-12), max=1.0)
@@ -384,7 +388,7 @@ class RobustTracker(PositionDefense):
         fused = torch.zeros_like(accept)
         if self.white_fuse:
             S_w = P[..., :2, :2] + state["avg_var"][..., None, None] * eye
-            w_w = torch.linalg.solve_triangular(torch.linalg.cholesky(S_w), y.unsqueeze(-1), upper=False).squeeze(-1)
+            w_w = _whiten(y, S_w)
             fused = p_ok & white_mode & ((w_w * w_w).sum(-1) <= p.gate)
             x, P = _position_update(x, P, y, S_w, fused)
         # --- track management: confirmation, challenger, re-acquisition

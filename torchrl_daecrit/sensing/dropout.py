@@ -42,8 +42,7 @@ class Dropout(SensingTransform):
             t = td.get(K.STEP_COUNT, None)
             if t is None:
                 raise ConfigError(f"{self!r} needs {K.STEP_COUNT!r} in the tensordict (dropout_start > 0)")
-            t = t.reshape(*t.shape[:-1], *([1] * (missing.dim() - t.dim() + 1)))
-            missing = missing & (t >= self.start)
+            missing = missing & (t.reshape(*missing.shape[:-1], 1) >= self.start)
         return pos, vel, missing
 
     def _repr_args(self) -> str:
