@@ -172,6 +172,36 @@ def test_reconfirm_keeps_a_lost_track_from_being_captured_where_the_attack_cross
         RobustTracker(LIDAR, reconfirm=-1)
 
 
+def _slow_drift(recv, rate=0.05, seed=3):
+    """A ramp of ``rate`` m per step from step 1, in one random direction per entry (the ``slow_drift`` attack)."""
+    g = torch.Generator().manual_seed(seed)
+    angle = torch.rand(recv.shape[1:-1], generator=g, dtype=torch.float64) * (2 * math.pi)
+    u = torch.stack([angle.cos(), angle.sin()], -1)
+    return recv + rate * torch.arange(recv.shape[0], dtype=torch.float64).reshape(-1, 1, 1, 1) * u
+
+
+def test_rollback_undoes_a_slow_drift_that_the_gate_followed():
+    pos, vel = _cv_target(60, 200)
+    recv, v = _noisy(pos, vel, seed=9)
+    drifted = _slow_drift(recv)
+    plain = _run(RobustTracker(LIDAR), drifted, v)
+    rolled = _run(RobustTracker(LIDAR, rollback=12), drifted, v)
+    # The gate follows 5 cm a step; the anchors, carried by the honest velocities, do not.
+    for steps in (range(10, 20), range(40, 60)):
+        assert _err(rolled, pos, steps) < 0.6 * _err(plain, pos, steps), (_err(rolled, pos, steps),
+                                                                          _err(plain, pos, steps))
+    assert any(bool(o[K.DEFENSE_ACTIVE].any()) for o in rolled[10:])
+    # Under honest noise the anchors agree with the received positions: the error barely moves.
+    clean_plain, clean_rolled = _run(RobustTracker(LIDAR), recv, v), _run(RobustTracker(LIDAR, rollback=12), recv, v)
+    assert _err(clean_rolled, pos, range(5, 60)) < 1.15 * _err(clean_plain, pos, range(5, 60))
+
+
+@pytest.mark.parametrize("bad", [1, -2, 101, True, 2.5])
+def test_rollback_must_be_zero_or_a_window_of_two_to_a_hundred_steps(bad):
+    with pytest.raises(ConfigError, match=f"rollback.*{bad!r}"):
+        RobustTracker(LIDAR, rollback=bad)
+
+
 def test_missing_detections_coast_with_growing_uncertainty():
     pos, vel = _cv_target(20, 3)
     recv, rv = pos.clone(), vel.clone()

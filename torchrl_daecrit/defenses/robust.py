@@ -78,6 +78,9 @@ WHITE_SPREAD = 9.0
 #: deterministic attack's residuals sit near 1).
 WHITE_MIN_N = 8
 WHITE_LAG1 = 0.25
+#: The largest lag-1 autocorrelation of the fallback average's residuals that counts as white noise for the
+#: fallback (design item 7), the re-acquisition (item 6) and, once engaged, ``white_fuse`` (its hysteresis).
+LAG1_WHITE = 0.5
 _PARAM_NAMES = ("sigma_pos", "sigma_vel", "sigma_acc", "gate", "dv_max", "bias_gate")
 
 
@@ -185,6 +188,11 @@ class RobustTracker(PositionDefense):
             a measurement again only once ``reconfirm`` consecutive ones pass the gate (a
             deterministic attack that passes close to the truth for a step or two is not
             let in). 0 (the default) turns this off.
+        rollback: keep dead-reckoned anchors of the estimate for this many steps (L). A confirmed
+            track's received position must agree (d² <= ``gate``) with the oldest anchor, carried
+            forward by the received velocities; one that does not is rejected, and a track whose
+            own prediction has left that anchor rolls back to it (docs/robust-estimator.md, design
+            item 12: a slow drift that passed the gate step by step). 0 (the default) turns this off.
         dt, max_abs, state_prefix: see :class:`PositionDefense`.
 
     State (prefix ``rt``): ``x`` [4], ``P`` [4, 4] (the filter), ``hits`` /
@@ -200,13 +208,16 @@ class RobustTracker(PositionDefense):
     def __init__(self, params: RobustParams | None = None, *, table: Mapping[str, RobustParams] | None = None,
                  sensing="ideal", confirm: int = 3, reacquire: int = 6, reacquire_window: int = 20,
                  radius_k: float = 2.0, radius_cap: float = 0.3, bias_alpha: float = 0.1, white_fuse: bool = False,
-                 reconfirm: int = 0, **kwargs) -> None:
+                 reconfirm: int = 0, rollback: int = 0, **kwargs) -> None:
         if not isinstance(white_fuse, bool):
             raise ConfigError(f"white_fuse must be true or false, got {white_fuse!r}")
         if isinstance(reconfirm, bool) or not isinstance(reconfirm, int) or not 0 <= reconfirm <= 100:
             raise ConfigError(f"reconfirm must be an int in [0, 100] (steps; 0 = off), got {reconfirm!r}")
+        if isinstance(rollback, bool) or not isinstance(rollback, int) or not (rollback == 0 or 2 <= rollback <= 100):
+            raise ConfigError(f"rollback must be 0 (off) or an int in [2, 100] (steps), got {rollback!r}")
         self.white_fuse = white_fuse  # before the base class reads the state keys
         self.reconfirm = reconfirm
+        self.rollback = rollback
         super().__init__(**kwargs)
         if params is None:
             params = self._pick(table, sensing)
@@ -257,7 +268,8 @@ class RobustTracker(PositionDefense):
                 "avg": ((2,), f), "avg_n": ((), f),
                 "avg_var": ((), f), "avg_e": ((2,), f), "avg_c": ((), f), "sigma": ((), f),
                 **({"wm": ((), b)} if self.white_fuse else {}),
-                **({"lost": ((), b), "rej": ((), i), "rehits": ((), i)} if self.reconfirm else {})}
+                **({"lost": ((), b), "rej": ((), i), "rehits": ((), i)} if self.reconfirm else {}),
+                **({"an": ((self.rollback, 2), f), "an_var": ((self.rollback,), f)} if self.rollback else {})}
 
     def _measure(self, inp: DefenseInput):
         """(z_p, p_ok, z_v, v_ok) in float64; missing / non-finite / impossible entries are not ok."""
@@ -304,7 +316,9 @@ class RobustTracker(PositionDefense):
                                      torch.full(shape, math.sqrt(NO_FIX_VAR), **f64)),
                 **({"wm": torch.zeros(shape, dtype=torch.bool, device=z_p.device)} if self.white_fuse else {}),
                 **({"lost": torch.zeros(shape, dtype=torch.bool, device=z_p.device),
-                    "rej": torch.zeros(shape, **i64), "rehits": torch.zeros(shape, **i64)} if self.reconfirm else {})}
+                    "rej": torch.zeros(shape, **i64), "rehits": torch.zeros(shape, **i64)} if self.reconfirm else {}),
+                **({"an": x[..., None, :2].expand(*shape, self.rollback, 2).clone(),
+                    "an_var": P[..., None, 0, 0].expand(*shape, self.rollback).clone()} if self.rollback else {})}
 
     # ------------------------------------------------------------------ filter
     def step_filter(self, state: dict, z_p, p_ok, z_v, v_ok, t=None) -> tuple[torch.Tensor, dict, dict]:
@@ -363,12 +377,38 @@ class RobustTracker(PositionDefense):
             # attack. Its measurements still locate the obstacle, with the spread measured on them, so every
             # one is fused with that R (gated by it) instead of the sensor's. Deterministic attacks leave
             # correlated residuals and stay rejected.
-            # Hysteresis: a track in this mode stays in it while the lag-1 autocorrelation is below 0.5.
-            lag1 = torch.where(state["wm"], torch.full_like(state["avg_var"], 0.5),
+            # Hysteresis: a track in this mode stays in it while the lag-1 autocorrelation is below LAG1_WHITE.
+            lag1 = torch.where(state["wm"], torch.full_like(state["avg_var"], LAG1_WHITE),
                                torch.full_like(state["avg_var"], WHITE_LAG1))
             white_mode = ((state["avg_n"] >= WHITE_MIN_N) & (state["avg_c"] < lag1 * state["avg_var"])
                           & (state["avg_var"] > WHITE_SPREAD * p.sigma_pos ** 2))
             accept = accept & ~white_mode
+        roll = contra = torch.zeros_like(accept)
+        anchor_d2 = torch.zeros_like(nis)
+        if self.rollback:
+            # Anchors: the estimate of each of the last L steps, carried forward by the received velocity
+            # (the filter's where none was received). The simulator integrates p_t = p_{t-1} + dt v_t, so an
+            # honest position agrees with every anchor within its dead-reckoning spread, whatever the
+            # obstacle's manoeuvres; a drift that the gate followed step by step does not agree with the
+            # oldest. A confirmed track rejects such a measurement; if its own prediction has left the
+            # anchor too (it followed the drift), it rolls back to the anchor, velocity from the sensor.
+            use_zv = v_ok.unsqueeze(-1)
+            v_dr = torch.where(use_zv, z_v, x[..., 2:])
+            v_var = torch.where(v_ok, torch.full_like(nis, p.sigma_vel ** 2), 0.5 * (P[..., 2, 2] + P[..., 3, 3]))
+            an = state["an"] + dt * v_dr.unsqueeze(-2)
+            an_var = state["an_var"] + dt ** 2 * v_var.unsqueeze(-1)
+            a0, a0_var = an[..., 0, :], an_var[..., 0]
+            r_meas = torch.where(white_mode, state["avg_var"], torch.full_like(nis, p.sigma_pos ** 2))
+            anchor_d2 = ((z_p - a0) ** 2).sum(-1) / (a0_var + r_meas)
+            contra = p_ok & state["confirmed"] & (anchor_d2 > p.gate)
+            var_x = 0.5 * (P[..., 0, 0] + P[..., 1, 1])
+            roll = contra & (((x[..., :2] - a0) ** 2).sum(-1) > HUBER ** 2 * (a0_var + var_x))
+            accept = accept & ~contra
+            x = torch.where(roll.unsqueeze(-1), torch.cat([a0, torch.where(use_zv, z_v, x[..., 2:])], -1), x)
+            P_roll = torch.zeros_like(P)
+            P_roll[..., 0, 0] = P_roll[..., 1, 1] = a0_var
+            P_roll[..., 2, 2] = P_roll[..., 3, 3] = v_var
+            P = torch.where(roll[..., None, None], P_roll, P)
         held = torch.zeros_like(accept)
         if self.reconfirm:
             # A lost track (``confirm`` rejections in a row) takes measurements again only after
@@ -389,7 +429,7 @@ class RobustTracker(PositionDefense):
         if self.white_fuse:
             S_w = P[..., :2, :2] + state["avg_var"][..., None, None] * eye
             w_w = _whiten(y, S_w)
-            fused = p_ok & white_mode & ((w_w * w_w).sum(-1) <= p.gate)
+            fused = p_ok & white_mode & ~contra & ((w_w * w_w).sum(-1) <= p.gate)
             x, P = _position_update(x, P, y, S_w, fused)
         # --- track management: confirmation, challenger, re-acquisition
         confirmed = state["confirmed"]
@@ -416,7 +456,7 @@ class RobustTracker(PositionDefense):
         new_chain = reject & ~ch_cons
         starts = torch.where(accept, torch.zeros_like(state["starts"]), state["starts"] + new_chain.to(torch.int64))
         # Whether the measurements before the current chain looked like white noise (latched at its start).
-        junk_white = torch.where(new_chain, state["avg_c"] < 0.5 * state["avg_var"], state["jw"] & ~accept)
+        junk_white = torch.where(new_chain, state["avg_c"] < LAG1_WHITE * state["avg_var"], state["jw"] & ~accept)
         # --- fallback average of the dead-reckoned received positions (white-noise attacks from step 0)
         avg = state["avg"] + dt * x[..., 2:]
         n = state["avg_n"] + p_ok.to(torch.float64)
@@ -428,7 +468,7 @@ class RobustTracker(PositionDefense):
         avg_var = torch.where(p_ok, (1 - b) * state["avg_var"] + b * e2, state["avg_var"])
         avg_c = torch.where(p_ok, (1 - b) * state["avg_c"] + b * 0.5 * (e * state["avg_e"]).sum(-1), state["avg_c"])
         avg_e = torch.where(upd, e, state["avg_e"])
-        white = avg_c < 0.5 * avg_var
+        white = avg_c < LAG1_WHITE * avg_var
         sd_avg = (avg_var / n.clamp_min(1.0)).clamp_min(0).sqrt()
         # Re-acquire only when the measurements before the chain looked like white noise around the
         # challenger (a burst of noise from step 0 that has ended): a deterministic attack (zero,
@@ -459,6 +499,15 @@ class RobustTracker(PositionDefense):
         # --- output and its SD (per axis)
         est = torch.where(use_avg.unsqueeze(-1), avg, x[..., :2])
         sigma = torch.where(use_avg, torch.maximum(sd_avg, sd_track), sd_track)
+        if self.rollback:
+            # The newest anchor is this step's track; after a roll-back or a re-acquisition the younger
+            # anchors are stale (they followed what was just rejected), and anchors without a fix take the first.
+            cur, cur_var = x[..., None, :2], sd_track.square().unsqueeze(-1)
+            an = torch.cat([an[..., 1:, :], cur], -2)
+            an_var = torch.cat([an_var[..., 1:], cur_var], -1)
+            stale = (roll | swap).unsqueeze(-1) | (an_var >= 0.5 * NO_FIX_VAR)
+            an = torch.where(stale.unsqueeze(-1), cur, an)
+            an_var = torch.where(stale, cur_var, an_var)
         new = {"x": x, "P": P, "hits": hits, "miss": miss, "confirmed": confirmed, "ch": ch, "ch_hits": ch_hits,
                "starts": starts, "jw": junk_white & ~swap,
                "bias": bias, "avg": avg, "avg_n": n, "avg_var": avg_var, "avg_e": avg_e, "avg_c": avg_c,
@@ -467,8 +516,11 @@ class RobustTracker(PositionDefense):
             new["wm"] = white_mode
         if self.reconfirm:
             new.update(lost=lost & ~swap, rej=rej, rehits=rehits)
+        if self.rollback:
+            new.update(an=an, an_var=an_var)
         return est, new, {"nis": nis, "accept": accept, "tested": p_ok, "swap": swap, "use_avg": use_avg,
-                          "bias_stat": bias_stat, "fused": fused}
+                          "bias_stat": bias_stat, "fused": fused, "contra": contra, "roll": roll,
+                          "anchor_d2": anchor_d2}
 
     def advance_state(self, inp: DefenseInput, state):
         z_p, p_ok, z_v, v_ok = self._measure(inp)
@@ -512,4 +564,5 @@ class RobustTracker(PositionDefense):
     def __repr__(self) -> str:
         return (f"RobustTracker({self.params!r}, confirm={self.confirm}, radius_k={self.radius_k}, "
                 f"radius_cap={self.radius_cap}" + (", white_fuse=True" if self.white_fuse else "")
-                + (f", reconfirm={self.reconfirm})" if self.reconfirm else ")"))
+                + (f", reconfirm={self.reconfirm}" if self.reconfirm else "")
+                + (f", rollback={self.rollback})" if self.rollback else ")"))
