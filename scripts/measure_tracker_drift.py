@@ -11,6 +11,7 @@ of |estimate - true position| over the tracked real entries of episodes still ru
 Usage::
 
     python scripts/measure_tracker_drift.py --presets ideal lidar radar --attack zero --json out/drift.json
+    python scripts/measure_tracker_drift.py --presets lidar --attack slow_drift --defense-option rollback=12
 """
 from __future__ import annotations
 
@@ -24,18 +25,22 @@ from torchrl.envs.utils import step_mdp
 
 from torchrl_daecrit import keys
 from torchrl_daecrit.envs import CrowdNavEnv
+from torchrl_daecrit.defenses import RobustParams, RobustTracker
+from torchrl_daecrit.errors import ConfigError
+from torchrl_daecrit.evaluation.config import parse_options
 from torchrl_daecrit.evaluation.stack import make_stack
 
 REPORT_STEPS = (1, 5, 10, 20, 40, 60)
 
 
-def drift(preset: str, attack: str, batch: int, steps: int, seed: int) -> dict:
-    """Per-step error statistics of the tracker under ``attack`` from step 1 with sensing ``preset``."""
+def drift(preset: str, attack: str, batch: int, steps: int, seed: int, options: dict | None = None) -> dict:
+    """Per-step error statistics of the tracker (``options``: its keyword options) under ``attack`` from step 1
+    with sensing ``preset``."""
     base = CrowdNavEnv(batch_size=batch, obstacles=(1, 10), seed=seed, action_mode="discrete")
     kw = {} if preset == "ideal" else {"sensing": preset, "sensing_seed": seed + 1}
     if attack != "none":
         kw.update(attack=attack, attack_options={"start": 1}, seed=seed + 2)
-    env = make_stack(base, defense="robust", defense_options={"sensing": preset}, **kw)
+    env = make_stack(base, defense="robust", defense_options={"sensing": preset, **(options or {})}, **kw)
     td = env.reset()
     stop = torch.zeros(batch, dtype=torch.long)  # action 0: stand still
     running = torch.ones(batch, dtype=torch.bool)
@@ -55,7 +60,7 @@ def drift(preset: str, attack: str, batch: int, steps: int, seed: int) -> dict:
         td = step_mdp(td)
         if not running.any():
             break
-    return {"preset": preset, "attack": attack, "per_step": rows}
+    return {"preset": preset, "attack": attack, "defense_options": dict(options or {}), "per_step": rows}
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -66,11 +71,18 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--steps", type=int, default=60)
     ap.add_argument("--seed", type=int, default=123)
     ap.add_argument("--json", type=Path, default=None)
+    ap.add_argument("--defense-option", action="append", default=None, metavar="KEY=VALUE",
+                    help="a RobustTracker option, e.g. rollback=12 or white_fuse=true (repeatable)")
     args = ap.parse_args(argv)
     if args.batch < 1 or args.steps < 1:
         sys.exit(f"error: --batch {args.batch} and --steps {args.steps} must be >= 1")
-    out = {"batch": args.batch, "steps": args.steps, "seed": args.seed,
-           "results": [drift(p, args.attack, args.batch, args.steps, args.seed) for p in args.presets]}
+    try:
+        options = parse_options(args.defense_option, "--defense-option")
+        RobustTracker(RobustParams(0.05, 0.1, 0.1), **options)  # a bad option fails here, named, not mid-run
+    except (ConfigError, TypeError) as err:
+        sys.exit(f"error: {err}")
+    out = {"batch": args.batch, "steps": args.steps, "seed": args.seed, "defense_options": options,
+           "results": [drift(p, args.attack, args.batch, args.steps, args.seed, options) for p in args.presets]}
     for r in out["results"]:
         pick = {row["step"]: row for row in r["per_step"]}
         cells = [f"t={t}: {pick[t]['mean_m']:.3f} (median {pick[t]['median_m']:.3f}, >1 m {pick[t]['over_1m']:.3f})"

@@ -23,3 +23,26 @@ def test_exact_velocities_do_not_drift_and_noisy_ones_do(tmp_path):
 def test_bad_sizes_are_a_clear_error():
     proc = subprocess.run([sys.executable, str(SCRIPT), "--batch", "0"], capture_output=True, text=True, timeout=120)
     assert proc.returncode != 0 and "--batch 0" in proc.stderr
+
+
+def _late_error(tmp_path, *extra):
+    out = tmp_path / f"drift{len(extra)}.json"
+    proc = subprocess.run([sys.executable, str(SCRIPT), "--presets", "lidar", "--attack", "slow_drift", "--batch", "20",
+                           "--steps", "16", "--json", str(out), *extra], capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stderr
+    res = json.loads(out.read_text())
+    return res["defense_options"], [r["mean_m"] for r in res["results"][0]["per_step"][-5:]]
+
+
+def test_defense_options_reach_the_tracker(tmp_path):
+    plain_opts, plain = _late_error(tmp_path)
+    opts, rolled = _late_error(tmp_path, "--defense-option", "rollback=12")
+    assert plain_opts == {} and opts == {"rollback": 12}
+    # A 5 cm/step drift: the anchors undo what the gate followed.
+    assert sum(rolled) < 0.7 * sum(plain), (rolled, plain)
+
+
+def test_a_bad_defense_option_is_a_clear_error():
+    proc = subprocess.run([sys.executable, str(SCRIPT), "--defense-option", "rollback=1"], capture_output=True,
+                          text=True, timeout=120)
+    assert proc.returncode != 0 and "rollback" in proc.stderr and "got 1" in proc.stderr
