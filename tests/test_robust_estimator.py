@@ -302,3 +302,58 @@ def test_fit_gives_every_preset_and_a_consistent_filter():
     assert table["lidar"].sigma_pos == 0.05 and table["lidar"].sigma_acc > 0
     assert 1.5 < report["presets"]["lidar"]["val_nis_mean"] < 2.5  # consistent: E[NIS] = 2 dof
     assert report["presets"]["lidar"]["val_rejected_at_gate"] < 0.01
+
+
+def test_velocity_bias_state_makes_the_filter_consistent_and_removes_the_bias():
+    """Radar-like sensing with a constant velocity bias per track (design item 13)."""
+    from torchrl_daecrit.training.fit_robust import run_unattacked
+
+    g = torch.Generator().manual_seed(11)
+    pos, vel = _cv_target(80, 300)
+    bias = 0.05 * torch.randn(1, 300, 1, 2, generator=g, dtype=torch.float64)
+    recv = pos + 0.15 * torch.randn(pos.shape, generator=g, dtype=torch.float64)
+    v = vel + bias + 0.1 * torch.randn(vel.shape, generator=g, dtype=torch.float64)
+    ok = torch.ones(300, 80, dtype=torch.bool)
+    runs = {}
+    for name, params in {"folded": RobustParams(0.15, math.hypot(0.1, 0.05), 0.1),
+                         "state": RobustParams(0.15, 0.1, 0.1, sigma_bias=0.05)}.items():
+        tracker = RobustTracker(params)
+        assert tracker.n_state == (6 if name == "state" else 4)
+        runs[name] = run_unattacked(tracker, recv[:, :, 0].transpose(0, 1).float(), v[:, :, 0].transpose(0, 1).float(),
+                                    ok, ok)  # [B, T, 2] tracks
+    # Folding a persistent bias into white velocity noise biases the innovations; carrying it does not.
+    assert runs["folded"]["nis"].mean() > 2.4, runs["folded"]["nis"].mean()
+    assert 1.8 < runs["state"]["nis"].mean() < 2.2, runs["state"]["nis"].mean()
+    # The bias is identified: after 80 steps the state's b is far closer to the true bias than zero is.
+    tracker = RobustTracker(RobustParams(0.15, 0.1, 0.1, sigma_bias=0.05))
+    b_hat = _run(tracker, recv, v)[-1][tracker.state_key("x")][..., 4:6]
+    err = (b_hat - bias[0]).norm(dim=-1).mean()
+    assert err < 0.6 * bias.norm(dim=-1).mean(), (float(err), float(bias.norm(dim=-1).mean()))
+
+
+def test_a_table_without_the_sigma_bias_column_reads_as_no_bias(tmp_path):
+    from torchrl_daecrit.defenses.robust import ROBUST_SCHEMA, ROBUST_VERSION
+
+    row = [0.15, 0.11, 0.1, 34.0, 2.5, 140.0]
+    torch.save({"schema": ROBUST_SCHEMA, "version": ROBUST_VERSION,
+                "config": {"presets": ["radar"], "columns": ["sigma_pos", "sigma_vel", "sigma_acc", "gate", "dv_max",
+                                                             "bias_gate"]},
+                "state_dict": {"params": torch.tensor([row], dtype=torch.float64)}, "meta": {}}, tmp_path / "v1.pt")
+    back = load_param_table(tmp_path / "v1.pt")["radar"]
+    assert back == RobustParams(*row) and back.sigma_bias == 0.0 and RobustTracker(back).n_state == 4
+    with pytest.raises(ConfigError, match="sigma_bias"):
+        RobustParams(0.15, 0.1, 0.1, sigma_bias=-0.1)
+
+
+def test_velocity_bias_state_fit_keeps_the_radar_gate_at_the_chi_square_point():
+    from torchrl_daecrit.training.fit_robust import RobustFitConfig, fit_robust
+    from torchrl_daecrit.training.orca_data import collect_orca_data
+
+    train = collect_orca_data(1500, seed=0, batch_size=8, chunk_steps=40)
+    val = collect_orca_data(1500, seed=1, batch_size=8, chunk_steps=40)
+    folded, rep_f = fit_robust(train, val, RobustFitConfig(presets=["radar"]))
+    carried, rep_c = fit_robust(train, val, RobustFitConfig(presets=["radar"], velocity_bias_state=True))
+    assert folded["radar"].sigma_bias == 0 and carried["radar"].sigma_bias == 0.05
+    assert rep_f["presets"]["radar"]["val_nis_mean"] > 2.3  # the folded bias: inconsistent innovations
+    assert 1.7 < rep_c["presets"]["radar"]["val_nis_mean"] < 2.3
+    assert carried["radar"].gate < folded["radar"].gate

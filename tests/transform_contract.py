@@ -46,6 +46,7 @@ from mocks import LinearMockCrowd
 from torchrl_daecrit import keys as K
 from torchrl_daecrit.attacks import ATTACKS, Delay, dae_training_mixture, make_attack
 from torchrl_daecrit.defenses import DEFENSE_NAMES, make_defense
+from torchrl_daecrit.defenses.registry import shipped_checkpoint
 from torchrl_daecrit.errors import ConfigError
 from torchrl_daecrit.sensing import Dropout, GaussianNoise, Latency, RangeLimit, VelocityBias, make_sensing
 
@@ -67,6 +68,8 @@ CASES: dict[str, Callable[[], Transform]] = {
     "defense_robust_lidar": lambda: make_defense("robust", sensing="lidar"),
     "defense_robust_lidar_all_options": lambda: make_defense("robust", sensing="lidar", white_fuse=True,
                                                              reconfirm=3, rollback=12),
+    "defense_robust_radar_velocity_bias_state": lambda: make_defense("robust", sensing="radar", rollback=12,
+                                                                     checkpoint=shipped_checkpoint("robust").with_name("robust_vbias.pt")),
     "sensing_noise": lambda: GaussianNoise(sigma_pos=0.1, sigma_vel=0.1, seed=0),
     "sensing_velocity_bias": lambda: VelocityBias(0.2, seed=0),
     "sensing_dropout": lambda: Dropout(0.3, seed=0),

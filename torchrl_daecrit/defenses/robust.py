@@ -81,7 +81,9 @@ WHITE_LAG1 = 0.25
 #: The largest lag-1 autocorrelation of the fallback average's residuals that counts as white noise for the
 #: fallback (design item 7), the re-acquisition (item 6) and, once engaged, ``white_fuse`` (its hysteresis).
 LAG1_WHITE = 0.5
-_PARAM_NAMES = ("sigma_pos", "sigma_vel", "sigma_acc", "gate", "dv_max", "bias_gate")
+_PARAM_NAMES = ("sigma_pos", "sigma_vel", "sigma_acc", "gate", "dv_max", "bias_gate", "sigma_bias")
+#: The columns of a table written before ``sigma_bias`` existed (read with ``sigma_bias = 0``).
+_PARAM_NAMES_V1 = _PARAM_NAMES[:6]
 
 
 def _number(name: str, value, *, low: float = 0.0, strict: bool = True) -> float:
@@ -103,16 +105,21 @@ class RobustParams:
             a larger one is treated as a missing velocity.
         bias_gate: threshold of the innovation-bias statistic (the EWMA of whitened
             innovations, scaled to chi-square 2 dof under honest white noise).
+        sigma_bias: SD per axis of a constant per-track velocity bias (m/s; the sensing presets'
+            ``velocity_bias``). When > 0 the filter carries the bias b in its state, x = (p, v, b),
+            and reads a measured velocity as v + b (design item 13); 0 (the default) keeps x = (p, v).
     """
 
     def __init__(self, sigma_pos: float, sigma_vel: float, sigma_acc: float, gate: float = CHI2_2_999,
-                 dv_max: float = 2.0 * V_MAX_FACTOR * V_PREF, bias_gate: float = CHI2_2_999) -> None:
+                 dv_max: float = 2.0 * V_MAX_FACTOR * V_PREF, bias_gate: float = CHI2_2_999,
+                 sigma_bias: float = 0.0) -> None:
         self.sigma_pos = max(_number("sigma_pos", sigma_pos, strict=False), SIGMA_POS_FLOOR)
         self.sigma_vel = max(_number("sigma_vel", sigma_vel, strict=False), SIGMA_VEL_FLOOR)
         self.sigma_acc = _number("sigma_acc", sigma_acc)
         self.gate = _number("gate", gate)
         self.dv_max = _number("dv_max", dv_max)
         self.bias_gate = _number("bias_gate", bias_gate)
+        self.sigma_bias = _number("sigma_bias", sigma_bias, strict=False)
 
     def as_list(self) -> list[float]:
         return [getattr(self, n) for n in _PARAM_NAMES]
@@ -156,7 +163,8 @@ def load_param_table(path: str | os.PathLike) -> dict[str, RobustParams]:
     payload = load_checkpoint(path, schema=ROBUST_SCHEMA, version=ROBUST_VERSION)
     try:
         names, values = payload["config"]["presets"], payload["state_dict"]["params"]
-        if list(payload["config"]["columns"]) != list(_PARAM_NAMES) or values.shape != (len(names), len(_PARAM_NAMES)):
+        columns = list(payload["config"]["columns"])
+        if columns not in (list(_PARAM_NAMES), list(_PARAM_NAMES_V1)) or values.shape != (len(names), len(columns)):
             raise ValueError(f"columns {payload['config']['columns']} / shape {tuple(values.shape)}")
         return {n: RobustParams.from_list(values[i].tolist()) for i, n in enumerate(names)}
     except (KeyError, TypeError, ValueError, AttributeError) as err:
@@ -215,19 +223,19 @@ class RobustTracker(PositionDefense):
             raise ConfigError(f"reconfirm must be an int in [0, 100] (steps; 0 = off), got {reconfirm!r}")
         if isinstance(rollback, bool) or not isinstance(rollback, int) or not (rollback == 0 or 2 <= rollback <= 100):
             raise ConfigError(f"rollback must be 0 (off) or an int in [2, 100] (steps), got {rollback!r}")
-        self.white_fuse = white_fuse  # before the base class reads the state keys
-        self.reconfirm = reconfirm
-        self.rollback = rollback
-        super().__init__(**kwargs)
         if params is None:
             params = self._pick(table, sensing)
         if not isinstance(params, RobustParams):
             raise ConfigError(f"params must be RobustParams, got {type(params).__name__}")
+        self.white_fuse = white_fuse  # before the base class reads the state keys
+        self.reconfirm = reconfirm
+        self.rollback = rollback
+        self.params = params  # (its sigma_bias sets the state size)
+        super().__init__(**kwargs)
         if isinstance(confirm, bool) or not isinstance(confirm, int) or not 1 <= confirm <= 100:
             raise ConfigError(f"confirm must be an int in [1, 100] (steps), got {confirm!r}")
         if isinstance(reacquire, bool) or not isinstance(reacquire, int) or not 1 <= reacquire <= 100:
             raise ConfigError(f"reacquire must be an int in [1, 100] (steps), got {reacquire!r}")
-        self.params = params
         self.confirm = confirm
         self.reacquire = reacquire
         if isinstance(reacquire_window, bool) or not isinstance(reacquire_window, int) or reacquire_window < 0:
@@ -241,6 +249,15 @@ class RobustTracker(PositionDefense):
         # Extra inputs (detections, radii) and outputs (filtered velocity, inflated radius).
         self.in_keys = [*self.in_keys, keys.OBS_RADIUS, keys.OBS_DETECTED]
         self.out_keys = [*self.out_keys, keys.OBS_VEL, keys.OBS_RADIUS]
+
+    @property
+    def n_state(self) -> int:
+        """Filter state size: 4, x = (p, v), or 6, x = (p, v, b) with a velocity bias (``sigma_bias > 0``)."""
+        return 6 if self.params.sigma_bias > 0 else 4
+
+    def _vel_rows(self, M):
+        """``H_v M``: the rows of ``M`` [.., n, k] that a measured velocity sees (v, or v + b)."""
+        return M[..., 2:4, :] if self.n_state == 4 else M[..., 2:4, :] + M[..., 4:6, :]
 
     @staticmethod
     def _pick(table, sensing) -> RobustParams:
@@ -263,7 +280,8 @@ class RobustTracker(PositionDefense):
     # ------------------------------------------------------------------ state
     def state_shapes(self):
         f, i, b = torch.float64, torch.int64, torch.bool
-        return {"x": ((4,), f), "P": ((4, 4), f), "hits": ((), i), "miss": ((), i), "confirmed": ((), b),
+        n = self.n_state
+        return {"x": ((n,), f), "P": ((n, n), f), "hits": ((), i), "miss": ((), i), "confirmed": ((), b),
                 "ch": ((2,), f), "ch_hits": ((), i), "starts": ((), i), "jw": ((), b), "bias": ((2,), f),
                 "avg": ((2,), f), "avg_n": ((), f),
                 "avg_var": ((), f), "avg_e": ((2,), f), "avg_c": ((), f), "sigma": ((), f),
@@ -286,9 +304,20 @@ class RobustTracker(PositionDefense):
     def _fresh(self, z_p, z_v, v_ok):
         p = self.params
         shape = z_p.shape[:-1]
-        x = torch.cat([z_p, z_v], -1)
-        var = torch.tensor([p.sigma_pos ** 2] * 2 + [p.sigma_vel ** 2] * 2, dtype=torch.float64, device=z_p.device)
-        P = torch.diag_embed(var.expand(*shape, 4)).clone()
+        if self.n_state == 4:
+            x = torch.cat([z_p, z_v], -1)
+            var = torch.tensor([p.sigma_pos ** 2] * 2 + [p.sigma_vel ** 2] * 2, dtype=torch.float64,
+                               device=z_p.device)
+            P = torch.diag_embed(var.expand(*shape, 4)).clone()
+        else:  # v = z_v - b - noise with the bias unknown: var(v) = sigma_vel² + sigma_bias², cov(v, b) = -sigma_bias²
+            x = torch.cat([z_p, z_v, torch.zeros_like(z_v)], -1)
+            sb2 = p.sigma_bias ** 2
+            var = torch.tensor([p.sigma_pos ** 2] * 2 + [p.sigma_vel ** 2 + sb2] * 2 + [sb2] * 2,
+                               dtype=torch.float64, device=z_p.device)
+            P = torch.diag_embed(var.expand(*shape, 6)).clone()
+            for i in (2, 3):
+                P[..., i, i + 2] = P[..., i + 2, i] = torch.where(v_ok, torch.full_like(P[..., i, i], -sb2),
+                                                                  torch.zeros_like(P[..., i, i]))
         # No velocity measured: the prior speed spread of the agents (v_pref per axis).
         P[..., 2, 2] = torch.where(v_ok, P[..., 2, 2], torch.full_like(P[..., 2, 2], V_PREF ** 2))
         P[..., 3, 3] = torch.where(v_ok, P[..., 3, 3], torch.full_like(P[..., 3, 3], V_PREF ** 2))
@@ -298,7 +327,7 @@ class RobustTracker(PositionDefense):
         z_p, p_ok, z_v, v_ok = self._measure(inp)
         x, P = self._fresh(z_p, z_v, v_ok)
         # Not measured at reset: no position information (the first valid measurement takes over).
-        pos_diag = torch.zeros(4, 4, dtype=torch.bool, device=P.device)
+        pos_diag = torch.zeros(self.n_state, self.n_state, dtype=torch.bool, device=P.device)
         pos_diag[0, 0] = pos_diag[1, 1] = True
         unseen = (~p_ok)[..., None, None] & pos_diag
         P = torch.where(unseen, torch.full_like(P, NO_FIX_VAR), P)
@@ -332,28 +361,32 @@ class RobustTracker(PositionDefense):
         p, dt = self.params, self.dt
         dev = z_p.device
         x, P = state["x"], state["P"]
-        # --- predict: v_t = v_{t-1} + w, p_t = p_{t-1} + dt v_t (G = [dt I; I])
-        F = torch.eye(4, dtype=torch.float64, device=dev)
+        # --- predict: v_t = v_{t-1} + w, p_t = p_{t-1} + dt v_t (G = [dt I; I]); a velocity bias b is constant
+        n = self.n_state
+        F = torch.eye(n, dtype=torch.float64, device=dev)
         F[0, 2] = F[1, 3] = dt
         eye = torch.eye(2, dtype=torch.float64, device=dev)
-        G = torch.cat([dt * eye, eye])
+        G = torch.cat([dt * eye, eye, *([torch.zeros(2, 2, dtype=torch.float64, device=dev)] if n == 6 else [])])
         Q = p.sigma_acc ** 2 * (G @ G.T)
         x = x @ F.T
         P = F @ P @ F.T + Q
         # Physical limit on the state's speed.
-        speed = torch.linalg.vector_norm(x[..., 2:], dim=-1, keepdim=True)
+        speed = torch.linalg.vector_norm(x[..., 2:4], dim=-1, keepdim=True)
         v_cap = V_MAX_FACTOR * V_PREF
         scale = torch.clamp(v_cap / speed.clamp_min(1e-12), max=1.0)
-        x = torch.cat([x[..., :2], x[..., 2:] * scale], -1)
+        x = torch.cat([x[..., :2], x[..., 2:4] * scale, x[..., 4:]], -1)
+        # The received velocity with the estimated bias removed (dead reckoning below uses it).
+        z_v_true = z_v if n == 4 else z_v - x[..., 4:6]
         # --- velocity update (bounded acceleration: a jump beyond dv_max + 4 SD is ignored)
-        Pvv = P[..., 2:, 2:]
-        dv = z_v - x[..., 2:]
+        HP = self._vel_rows(P)  # H_v P: [.., 2, n]
+        Pvv = P[..., 2:4, 2:4] if n == 4 else self._vel_rows(HP.mT).mT  # H_v P H_vᵀ
+        dv = z_v - self._vel_rows(x.unsqueeze(-1)).squeeze(-1)
         v_ok = v_ok & (torch.linalg.vector_norm(dv, dim=-1) <= p.dv_max + 4 * math.sqrt(2) * p.sigma_vel)
         R_v = p.sigma_vel ** 2 * torch.eye(2, dtype=torch.float64, device=dev)
         S_v = Pvv + R_v
-        K_v = torch.linalg.solve(S_v, P[..., 2:, :]).mT  # [.., 4, 2] = P Hᵀ S⁻¹
+        K_v = torch.linalg.solve(S_v, HP).mT  # [.., n, 2] = P Hᵀ S⁻¹
         x_v = x + (K_v @ dv.unsqueeze(-1)).squeeze(-1)
-        P_v = P - K_v @ P[..., 2:, :]
+        P_v = P - K_v @ HP
         vu = v_ok.unsqueeze(-1)
         x = torch.where(vu, x_v, x)
         P = torch.where(vu.unsqueeze(-1), P_v, P)
@@ -393,7 +426,7 @@ class RobustTracker(PositionDefense):
             # oldest. A confirmed track rejects such a measurement; if its own prediction has left the
             # anchor too (it followed the drift), it rolls back to the anchor, velocity from the sensor.
             use_zv = v_ok.unsqueeze(-1)
-            v_dr = torch.where(use_zv, z_v, x[..., 2:])
+            v_dr = torch.where(use_zv, z_v_true, x[..., 2:4])
             v_var = torch.where(v_ok, torch.full_like(nis, p.sigma_vel ** 2), 0.5 * (P[..., 2, 2] + P[..., 3, 3]))
             an = state["an"] + dt * v_dr.unsqueeze(-2)
             an_var = state["an_var"] + dt ** 2 * v_var.unsqueeze(-1)
@@ -404,10 +437,11 @@ class RobustTracker(PositionDefense):
             var_x = 0.5 * (P[..., 0, 0] + P[..., 1, 1])
             roll = contra & (((x[..., :2] - a0) ** 2).sum(-1) > HUBER ** 2 * (a0_var + var_x))
             accept = accept & ~contra
-            x = torch.where(roll.unsqueeze(-1), torch.cat([a0, torch.where(use_zv, z_v, x[..., 2:])], -1), x)
+            x = torch.where(roll.unsqueeze(-1), torch.cat([a0, v_dr, x[..., 4:]], -1), x)
             P_roll = torch.zeros_like(P)
             P_roll[..., 0, 0] = P_roll[..., 1, 1] = a0_var
             P_roll[..., 2, 2] = P_roll[..., 3, 3] = v_var
+            P_roll[..., 4:, 4:] = P[..., 4:, 4:]
             P = torch.where(roll[..., None, None], P_roll, P)
         held = torch.zeros_like(accept)
         if self.reconfirm:
@@ -440,7 +474,7 @@ class RobustTracker(PositionDefense):
         reject = p_ok & ~accept & ~held  # a held measurement passed the gate: it starts no challenger
         # The challenger is its chain's first measurement, dead-reckoned (not averaged): a static point
         # (zero) or a wrong-scale copy drifts away from it linearly in the chain's length.
-        ch_pred = state["ch"] + dt * x[..., 2:]
+        ch_pred = state["ch"] + dt * x[..., 2:4]
         n_c = state["ch_hits"].to(torch.float64).clamp_min(1.0)
         var_c = 2 * p.sigma_pos ** 2 + n_c * (P[..., 2, 2].clamp_min(0) * dt ** 2 + (p.sigma_acc * dt) ** 2)
         ch_d2 = ((z_p - ch_pred) ** 2).sum(-1) / var_c
@@ -458,7 +492,7 @@ class RobustTracker(PositionDefense):
         # Whether the measurements before the current chain looked like white noise (latched at its start).
         junk_white = torch.where(new_chain, state["avg_c"] < LAG1_WHITE * state["avg_var"], state["jw"] & ~accept)
         # --- fallback average of the dead-reckoned received positions (white-noise attacks from step 0)
-        avg = state["avg"] + dt * x[..., 2:]
+        avg = state["avg"] + dt * x[..., 2:4]
         n = state["avg_n"] + p_ok.to(torch.float64)
         e = z_p - avg
         upd = p_ok.unsqueeze(-1)
@@ -477,7 +511,8 @@ class RobustTracker(PositionDefense):
         swap = ~confirmed & (ch_hits >= self.reacquire) & (starts >= 2) & junk_white & (ch_gap <= p.gate)
         if t is not None:  # re-acquisition only early in the episode (a later static obstacle under a
             swap = swap & (t <= self.reacquire_window)  # zero attack would form a consistent chain)
-        x_new, P_new = self._fresh(z_p, x[..., 2:], torch.ones_like(swap))
+        P_new = torch.zeros_like(P)  # a fresh position fix, the track's velocity (and bias) block kept
+        P_new[..., 0, 0] = P_new[..., 1, 1] = p.sigma_pos ** 2
         P_new[..., 2:, 2:] = P[..., 2:, 2:]
         x = torch.where(swap.unsqueeze(-1), torch.cat([z_p, x[..., 2:]], -1), x)
         P = torch.where(swap[..., None, None], P_new, P)
@@ -550,7 +585,7 @@ class RobustTracker(PositionDefense):
         x = td.get(self.state_key("x"))
         sigma = td.get(self.state_key("sigma"))
         vel = td.get(keys.OBS_VEL)
-        td.set(keys.OBS_VEL, torch.where(mask.unsqueeze(-1), x[..., 2:].to(vel.dtype), vel))
+        td.set(keys.OBS_VEL, torch.where(mask.unsqueeze(-1), x[..., 2:4].to(vel.dtype), vel))
         radius = td.get(keys.OBS_RADIUS, None)
         if radius is not None:
             extra = torch.clamp(self.radius_k * sigma, max=self.radius_cap).to(radius.dtype)

@@ -176,6 +176,9 @@ FIT_DEFAULTS: dict[str, Any] = {
     "obstacles": [1, 10],
     "robots": 1,
     "robot_planner": None,
+    # robust only (docs/robust-estimator.md, design item 13): carry a per-episode velocity bias in the
+    # filter state (x = (p, v, b)) for presets that have one, instead of folding it into sigma_vel
+    "velocity_bias_state": False,
 }
 #: Models a fit recipe can name.
 FIT_MODELS = ("dae", "ssr", "pid_piper", "kalman", "deployable", "robust")
@@ -337,6 +340,8 @@ def _check_fit_combination(cfg: dict) -> None:
     if cfg["sensing"] != "ideal" and cfg["model"] not in SENSING_FITS:
         raise ConfigError(f"config key 'sensing'={cfg['sensing']!r} is not used by model={cfg['model']!r}; "
                           f"only {', '.join(SENSING_FITS)} fit on sensed data")
+    if cfg["velocity_bias_state"] and cfg["model"] != "robust":
+        raise ConfigError(f"config key 'velocity_bias_state' is only used by model='robust', got model={cfg['model']!r}")
     if cfg["dae_history"] != "oracle" and cfg["model"] != "dae":
         raise ConfigError(f"config key 'dae_history'={cfg['dae_history']!r} is only used by model='dae', "
                           f"got model={cfg['model']!r}")

@@ -10,7 +10,9 @@ preset's measurement statistics (docs/sensing.md):
   is physically implausible and is ignored);
 * ``sigma_pos`` = the preset's position SD; ``sigma_vel`` = sqrt(velocity SD² +
   per-episode velocity-bias SD²) (the bias is slow; treating it as white noise of
-  that size keeps the filter's velocity trust honest);
+  that size keeps the filter's velocity trust honest); with ``velocity_bias_state``
+  instead ``sigma_vel`` = the velocity SD and ``sigma_bias`` = the bias SD, and the
+  tracker carries the bias in its state (a consistent filter: design item 13);
 * ``gate``: the validation trajectories are sensed with the preset's noise,
   dropout and velocity bias (a seeded numpy stream), the tracker runs on them
   unattacked, and the gate is ``max(chi2_2(99.9 %), q_{99.9 %}(NIS))`` of its
@@ -48,6 +50,7 @@ class RobustFitConfig:
     gate_quantile: float = 0.999
     dv_safety: float = 1.5
     noise_seed: int = 0
+    velocity_bias_state: bool = False
 
 
 class RobustTable(dict):
@@ -126,16 +129,20 @@ def fit_robust(train: OrcaData, val: OrcaData, cfg: RobustFitConfig = RobustFitC
     table, per_preset = RobustTable(), {}
     for preset in cfg.presets:
         p = sensing_params(preset)
-        sigma_vel = float(np.hypot(p["sigma_vel"], p["velocity_bias"]))
-        probe = RobustParams(p["sigma_pos"], sigma_vel, sigma_acc, gate=CHI2_2_999, dv_max=dv_max)
+        if cfg.velocity_bias_state:
+            sigma_vel, sigma_bias = float(p["sigma_vel"]), float(p["velocity_bias"])
+        else:
+            sigma_vel, sigma_bias = float(np.hypot(p["sigma_vel"], p["velocity_bias"])), 0.0
+        probe = RobustParams(p["sigma_pos"], sigma_vel, sigma_acc, gate=CHI2_2_999, dv_max=dv_max,
+                             sigma_bias=sigma_bias)
         pos, vel, det = _sense(z, ok, preset, rng)
         stats = run_unattacked(RobustTracker(probe), pos, vel, det, ok)
         gate = max(CHI2_2_999, float(np.quantile(stats["nis"], cfg.gate_quantile)))
         bias_gate = max(CHI2_2_999, float(np.quantile(stats["bias"], cfg.gate_quantile)))
         table[preset] = RobustParams(p["sigma_pos"], sigma_vel, sigma_acc, gate=gate, dv_max=dv_max,
-                                     bias_gate=bias_gate)
+                                     bias_gate=bias_gate, sigma_bias=sigma_bias)
         after = run_unattacked(RobustTracker(table[preset]), pos, vel, det, ok)
-        columns = ("sigma_pos", "sigma_vel", "sigma_acc", "gate", "dv_max", "bias_gate")
+        columns = ("sigma_pos", "sigma_vel", "sigma_acc", "gate", "dv_max", "bias_gate", "sigma_bias")
         per_preset[preset] = {**dict(zip(columns, table[preset].as_list())),
                               "val_nis_mean": float(stats["nis"].mean()),
                               "val_nis_p999": float(np.quantile(stats["nis"], 0.999)),

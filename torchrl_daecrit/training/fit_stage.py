@@ -70,7 +70,9 @@ def _fit(cfg: dict, train, val, logger) -> tuple[object, dict, dict]:
     if cfg["model"] == "robust":
         from .fit_robust import fit_robust
 
-        model, report = fit_robust(train, val)
+        from .fit_robust import RobustFitConfig
+
+        model, report = fit_robust(train, val, RobustFitConfig(velocity_bias_state=cfg["velocity_bias_state"]))
         return model, report, report["summary"]
     if cfg["model"] == "kalman":  # the Kalman filter's dynamics and Q, R (a KalmanModel file)
         from .fit_kalman import fit_kalman
