@@ -12,6 +12,7 @@ Usage::
 
     python scripts/measure_tracker_drift.py --presets ideal lidar radar --attack zero --json out/drift.json
     python scripts/measure_tracker_drift.py --presets lidar --attack slow_drift --defense-option rollback=12
+    python scripts/measure_tracker_drift.py --presets radar --defense-option checkpoint=checkpoints/robust_vbias.pt
 """
 from __future__ import annotations
 
@@ -25,7 +26,7 @@ from torchrl.envs.utils import step_mdp
 
 from torchrl_daecrit import keys
 from torchrl_daecrit.envs import CrowdNavEnv
-from torchrl_daecrit.defenses import RobustParams, RobustTracker
+from torchrl_daecrit.defenses import make_defense
 from torchrl_daecrit.errors import ConfigError
 from torchrl_daecrit.evaluation.config import parse_options
 from torchrl_daecrit.evaluation.stack import make_stack
@@ -72,14 +73,16 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--seed", type=int, default=123)
     ap.add_argument("--json", type=Path, default=None)
     ap.add_argument("--defense-option", action="append", default=None, metavar="KEY=VALUE",
-                    help="a RobustTracker option, e.g. rollback=12 or white_fuse=true (repeatable)")
+                    help="a RobustTracker option, e.g. rollback=12, white_fuse=true or "
+                         "checkpoint=checkpoints/robust_vbias.pt (repeatable)")
     args = ap.parse_args(argv)
     if args.batch < 1 or args.steps < 1:
         sys.exit(f"error: --batch {args.batch} and --steps {args.steps} must be >= 1")
     try:
         options = parse_options(args.defense_option, "--defense-option")
-        RobustTracker(RobustParams(0.05, 0.1, 0.1), **options)  # a bad option fails here, named, not mid-run
-    except (ConfigError, TypeError) as err:
+        for preset in args.presets:  # a bad option fails here, named, not mid-run
+            make_defense("robust", sensing=preset, **options)
+    except (ConfigError, TypeError, FileNotFoundError) as err:
         sys.exit(f"error: {err}")
     out = {"batch": args.batch, "steps": args.steps, "seed": args.seed, "defense_options": options,
            "results": [drift(p, args.attack, args.batch, args.steps, args.seed, options) for p in args.presets]}

@@ -357,3 +357,41 @@ def test_velocity_bias_state_fit_keeps_the_radar_gate_at_the_chi_square_point():
     assert rep_f["presets"]["radar"]["val_nis_mean"] > 2.3  # the folded bias: inconsistent innovations
     assert 1.7 < rep_c["presets"]["radar"]["val_nis_mean"] < 2.3
     assert carried["radar"].gate < folded["radar"].gate
+
+
+def test_a_lost_track_forgets_the_bias_an_attack_taught_it():
+    """Zero replacement through the origin: the static points it passes read as a bias equal to the velocity."""
+    g = torch.Generator().manual_seed(7)
+    pos, vel = _cv_target(50, 200)  # passes through (0, 0) at t ~ 13
+    bias = 0.05 * torch.randn(1, 200, 1, 2, generator=g, dtype=torch.float64)
+    recv = pos + 0.15 * torch.randn(pos.shape, generator=g, dtype=torch.float64)
+    v = vel + bias + 0.1 * torch.randn(vel.shape, generator=g, dtype=torch.float64)
+    recv[1:] = 0.0
+    runs = {}
+    for forget in (True, False):
+        tracker = RobustTracker(RobustParams(0.15, 0.1, 0.1, sigma_bias=0.05))
+        if not forget:
+            tracker._forget_bias = lambda x, P, where: (x, P)
+        out = _run(tracker, recv, v)
+        runs[forget] = (_err(out, pos, range(30, 50)), out[-1][tracker.state_key("x")][..., 4:6].norm(dim=-1).mean())
+    assert runs[True][0] < 0.85 * runs[False][0], runs
+    assert runs[True][1] < 0.01 < runs[False][1], runs  # back to its prior mean; kept for ever without the rule
+
+
+def test_forgetting_the_bias_keeps_what_the_velocity_sensor_measures():
+    tracker = RobustTracker(RobustParams(0.15, 0.1, 0.1, sigma_bias=0.05))
+    g = torch.Generator().manual_seed(1)
+    A = torch.randn(5, 6, 6, generator=g, dtype=torch.float64)
+    P = A @ A.mT + 0.1 * torch.eye(6, dtype=torch.float64)
+    x = torch.randn(5, 6, generator=g, dtype=torch.float64)
+    where = torch.tensor([True, False, True, True, False])
+    x2, P2 = tracker._forget_bias(x, P, where)
+    H = torch.tensor([[0, 0, 1, 0, 1, 0], [0, 0, 0, 1, 0, 1]], dtype=torch.float64)  # the sensor sees v + b
+    assert torch.allclose(x2 @ H.T, x @ H.T) and torch.allclose(H @ P2 @ H.T, H @ P @ H.T)
+    assert torch.allclose(x2[where, 4:], torch.zeros(3, 2, dtype=torch.float64)) and torch.equal(x2[~where], x[~where])
+    assert torch.allclose(P2[where][:, 4:, 4:], 0.05 ** 2 * torch.eye(2, dtype=torch.float64).expand(3, 2, 2))
+    # The position block and its covariance with the measured v + b are kept; b is independent of p.
+    assert torch.allclose(P2[where][:, :2, :2], P[where][:, :2, :2])
+    assert torch.allclose(P2[where][:, :2] @ H.T, P[where][:, :2] @ H.T)
+    assert torch.allclose(P2[where][:, :2, 4:], torch.zeros(3, 2, 2, dtype=torch.float64))
+    assert (torch.linalg.eigvalsh(P2) > 0).all()

@@ -259,6 +259,20 @@ class RobustTracker(PositionDefense):
         """``H_v M``: the rows of ``M`` [.., n, k] that a measured velocity sees (v, or v + b)."""
         return M[..., 2:4, :] if self.n_state == 4 else M[..., 2:4, :] + M[..., 4:6, :]
 
+    def _forget_bias(self, x, P, where):
+        """Where ``where``: b back to its prior N(0, sigma_bias² I), independent of (p, v + b), which are kept."""
+        sb2 = self.params.sigma_bias ** 2
+        T = torch.eye(6, dtype=x.dtype, device=x.device)
+        T[2, 4] = T[3, 5] = 1.0
+        T[4, 4] = T[5, 5] = 0.0  # (p, v, b) -> (p, v + b, 0)
+        prior = torch.zeros(6, 6, dtype=x.dtype, device=x.device)
+        for i in (2, 3):  # then v = (v + b) - b with b ~ N(0, sb2): var(v) += sb2, cov(v, b) = -sb2
+            prior[i, i] = prior[i + 2, i + 2] = sb2
+            prior[i, i + 2] = prior[i + 2, i] = -sb2
+        x_new = x @ T.mT
+        P_new = T @ P @ T.mT + prior
+        return (torch.where(where.unsqueeze(-1), x_new, x), torch.where(where[..., None, None], P_new, P))
+
     @staticmethod
     def _pick(table, sensing) -> RobustParams:
         if table is None:
@@ -471,6 +485,14 @@ class RobustTracker(PositionDefense):
                            torch.where(confirmed, state["hits"], torch.zeros_like(state["hits"])))
         miss = torch.where(accept, torch.zeros_like(state["miss"]), state["miss"] + 1)
         confirmed = confirmed | (hits >= self.confirm)
+        if n == 6:
+            # A bias has no process noise, so what it learned from positions is kept for ever: a track that
+            # accepted attacked positions (a static zero point near the truth reads as a bias equal to the
+            # velocity) would dead-reckon on that bias after losing them. When a track is lost (``confirm``
+            # steps in a row without an accepted position) the bias goes back to its prior; v + b, the
+            # quantity the velocity sensor measures, is kept.
+            forget = (miss >= self.confirm) & (state["miss"] < self.confirm)
+            x, P = self._forget_bias(x, P, forget)
         reject = p_ok & ~accept & ~held  # a held measurement passed the gate: it starts no challenger
         # The challenger is its chain's first measurement, dead-reckoned (not averaged): a static point
         # (zero) or a wrong-scale copy drifts away from it linearly in the chain's length.
