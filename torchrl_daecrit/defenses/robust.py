@@ -33,7 +33,12 @@ view), in float64, batched in torch:
   ``radius_k * sigma`` (capped at ``radius_cap``), sigma the output's position
   SD; ``OBS_VEL`` is the filtered velocity;
 * **missing detections** (``OBS_DETECTED`` False, NaN/inf/huge values): the
-  filter coasts on its prediction, its covariance grows.
+  filter coasts on its prediction, its covariance grows;
+* **options** (off by default; docs/robust-estimator.md, design items 10-13):
+  ``white_fuse`` (fuse a zero-mean noise attack with its measured spread),
+  ``reconfirm`` (a lost track is not captured where an attack meets the truth),
+  ``rollback`` (dead-reckoned anchors undo a drift the gate followed), and a
+  per-track velocity bias in the state when the table's ``sigma_bias`` > 0.
 
 It never reads a ``TRUE_*`` key and is not told which attack runs or when.
 """
@@ -203,11 +208,12 @@ class RobustTracker(PositionDefense):
             item 12: a slow drift that passed the gate step by step). 0 (the default) turns this off.
         dt, max_abs, state_prefix: see :class:`PositionDefense`.
 
-    State (prefix ``rt``): ``x`` [4], ``P`` [4, 4] (the filter), ``hits`` /
+    State (prefix ``rt``): ``x`` [n], ``P`` [n, n] (the filter; n = 4, or 6 with a velocity bias), ``hits`` /
     ``miss`` (consecutive accepted / not accepted), ``confirmed``, ``ch`` /
     ``ch_hits`` (the challenger), ``bias`` (the EWMA of whitened innovations),
     ``avg`` / ``avg_n`` / ``avg_var`` / ``avg_e`` / ``avg_c`` (the fallback average,
-    its residual scale, last residual and lag-1 covariance), ``sigma`` (output SD).
+    its residual scale, last residual and lag-1 covariance), ``sigma`` (output SD); with the options,
+    ``wm`` (white-fuse mode), ``lost`` / ``rej`` / ``rehits`` (reconfirm), ``an`` / ``an_var`` (the anchors).
     ``DEFENSE_ACTIVE`` marks entries whose received position was not accepted.
     """
 
@@ -376,11 +382,11 @@ class RobustTracker(PositionDefense):
         dev = z_p.device
         x, P = state["x"], state["P"]
         # --- predict: v_t = v_{t-1} + w, p_t = p_{t-1} + dt v_t (G = [dt I; I]); a velocity bias b is constant
-        n = self.n_state
-        F = torch.eye(n, dtype=torch.float64, device=dev)
+        ns = self.n_state
+        F = torch.eye(ns, dtype=torch.float64, device=dev)
         F[0, 2] = F[1, 3] = dt
         eye = torch.eye(2, dtype=torch.float64, device=dev)
-        G = torch.cat([dt * eye, eye, *([torch.zeros(2, 2, dtype=torch.float64, device=dev)] if n == 6 else [])])
+        G = torch.cat([dt * eye, eye, *([torch.zeros(2, 2, dtype=torch.float64, device=dev)] if ns == 6 else [])])
         Q = p.sigma_acc ** 2 * (G @ G.T)
         x = x @ F.T
         P = F @ P @ F.T + Q
@@ -390,10 +396,10 @@ class RobustTracker(PositionDefense):
         scale = torch.clamp(v_cap / speed.clamp_min(1e-12), max=1.0)
         x = torch.cat([x[..., :2], x[..., 2:4] * scale, x[..., 4:]], -1)
         # The received velocity with the estimated bias removed (dead reckoning below uses it).
-        z_v_true = z_v if n == 4 else z_v - x[..., 4:6]
+        z_v_true = z_v if ns == 4 else z_v - x[..., 4:6]
         # --- velocity update (bounded acceleration: a jump beyond dv_max + 4 SD is ignored)
         HP = self._vel_rows(P)  # H_v P: [.., 2, n]
-        Pvv = P[..., 2:4, 2:4] if n == 4 else self._vel_rows(HP.mT).mT  # H_v P H_vᵀ
+        Pvv = P[..., 2:4, 2:4] if ns == 4 else self._vel_rows(HP.mT).mT  # H_v P H_vᵀ
         dv = z_v - self._vel_rows(x.unsqueeze(-1)).squeeze(-1)
         v_ok = v_ok & (torch.linalg.vector_norm(dv, dim=-1) <= p.dv_max + 4 * math.sqrt(2) * p.sigma_vel)
         R_v = p.sigma_vel ** 2 * torch.eye(2, dtype=torch.float64, device=dev)
@@ -485,7 +491,7 @@ class RobustTracker(PositionDefense):
                            torch.where(confirmed, state["hits"], torch.zeros_like(state["hits"])))
         miss = torch.where(accept, torch.zeros_like(state["miss"]), state["miss"] + 1)
         confirmed = confirmed | (hits >= self.confirm)
-        if n == 6:
+        if ns == 6:
             # A bias has no process noise, so what it learned from positions is kept for ever: a track that
             # accepted attacked positions (a static zero point near the truth reads as a bias equal to the
             # velocity) would dead-reckon on that bias after losing them. When a track is lost (``confirm``
