@@ -34,13 +34,14 @@ from torchrl_daecrit.evaluation.stack import make_stack
 REPORT_STEPS = (1, 5, 10, 20, 40, 60)
 
 
-def drift(preset: str, attack: str, batch: int, steps: int, seed: int, options: dict | None = None) -> dict:
-    """Per-step error statistics of the tracker (``options``: its keyword options) under ``attack`` from step 1
-    with sensing ``preset``."""
+def drift(preset: str, attack: str, batch: int, steps: int, seed: int, options: dict | None = None,
+          start: int = 1) -> dict:
+    """Per-step error statistics of the tracker (``options``: its keyword options) under ``attack`` from step
+    ``start`` with sensing ``preset``."""
     base = CrowdNavEnv(batch_size=batch, obstacles=(1, 10), seed=seed, action_mode="discrete")
     kw = {} if preset == "ideal" else {"sensing": preset, "sensing_seed": seed + 1}
     if attack != "none":
-        kw.update(attack=attack, attack_options={"start": 1}, seed=seed + 2)
+        kw.update(attack=attack, attack_options={"start": start}, seed=seed + 2)
     env = make_stack(base, defense="robust", defense_options={"sensing": preset, **(options or {})}, **kw)
     td = env.reset()
     stop = torch.zeros(batch, dtype=torch.long)  # action 0: stand still
@@ -61,13 +62,15 @@ def drift(preset: str, attack: str, batch: int, steps: int, seed: int, options: 
         td = step_mdp(td)
         if not running.any():
             break
-    return {"preset": preset, "attack": attack, "defense_options": dict(options or {}), "per_step": rows}
+    return {"preset": preset, "attack": attack, "attack_start": start, "defense_options": dict(options or {}),
+            "per_step": rows}
 
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--presets", nargs="+", default=["ideal", "lidar", "radar"])
     ap.add_argument("--attack", default="zero")
+    ap.add_argument("--attack-start", type=int, default=1, help="first attacked step (0: the first fix too)")
     ap.add_argument("--batch", type=int, default=200)
     ap.add_argument("--steps", type=int, default=60)
     ap.add_argument("--seed", type=int, default=123)
@@ -78,6 +81,8 @@ def main(argv: list[str] | None = None) -> int:
     args = ap.parse_args(argv)
     if args.batch < 1 or args.steps < 1:
         sys.exit(f"error: --batch {args.batch} and --steps {args.steps} must be >= 1")
+    if args.attack_start < 0:
+        sys.exit(f"error: --attack-start {args.attack_start} must be >= 0")
     try:
         options = parse_options(args.defense_option, "--defense-option")
         for preset in args.presets:  # a bad option fails here, named, not mid-run
@@ -85,7 +90,8 @@ def main(argv: list[str] | None = None) -> int:
     except (ConfigError, TypeError, FileNotFoundError) as err:
         sys.exit(f"error: {err}")
     out = {"batch": args.batch, "steps": args.steps, "seed": args.seed, "defense_options": options,
-           "results": [drift(p, args.attack, args.batch, args.steps, args.seed, options) for p in args.presets]}
+           "results": [drift(p, args.attack, args.batch, args.steps, args.seed, options, args.attack_start)
+                       for p in args.presets]}
     for r in out["results"]:
         pick = {row["step"]: row for row in r["per_step"]}
         cells = [f"t={t}: {pick[t]['mean_m']:.3f} (median {pick[t]['median_m']:.3f}, >1 m {pick[t]['over_1m']:.3f})"

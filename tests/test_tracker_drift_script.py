@@ -31,6 +31,7 @@ def _late_error(tmp_path, *extra):
                            "--steps", "16", "--json", str(out), *extra], capture_output=True, text=True, timeout=300)
     assert proc.returncode == 0, proc.stderr
     res = json.loads(out.read_text())
+    assert res["results"][0]["attack_start"] == 1
     return res["defense_options"], [r["mean_m"] for r in res["results"][0]["per_step"][-5:]]
 
 
@@ -46,3 +47,21 @@ def test_a_bad_defense_option_is_a_clear_error():
     proc = subprocess.run([sys.executable, str(SCRIPT), "--defense-option", "rollback=1"], capture_output=True,
                           text=True, timeout=120)
     assert proc.returncode != 0 and "rollback" in proc.stderr and "got 1" in proc.stderr
+
+
+def test_a_negative_attack_start_is_a_clear_error():
+    proc = subprocess.run([sys.executable, str(SCRIPT), "--attack-start", "-1"], capture_output=True, text=True,
+                          timeout=120)
+    assert proc.returncode != 0 and "--attack-start -1" in proc.stderr
+
+
+def test_attack_start_zero_corrupts_the_first_fix(tmp_path):
+    first = {}
+    for start in ("0", "1"):
+        out = tmp_path / f"start{start}.json"
+        proc = subprocess.run([sys.executable, str(SCRIPT), "--presets", "ideal", "--attack", "zero", "--attack-start",
+                               start, "--batch", "6", "--steps", "2", "--json", str(out)], capture_output=True, text=True,
+                              timeout=300)
+        assert proc.returncode == 0, proc.stderr
+        first[start] = json.loads(out.read_text())["results"][0]["per_step"][0]["mean_m"]
+    assert first["1"] < 1e-4 < 0.5 < first["0"], first  # a clean first fix is exact; a zeroed one is metres off
