@@ -395,3 +395,24 @@ def test_forgetting_the_bias_keeps_what_the_velocity_sensor_measures():
     assert torch.allclose(P2[where][:, :2] @ H.T, P[where][:, :2] @ H.T)
     assert torch.allclose(P2[where][:, :2, 4:], torch.zeros(3, 2, 2, dtype=torch.float64))
     assert (torch.linalg.eigvalsh(P2) > 0).all()
+
+
+def test_mix_first_fix_averages_in_a_first_fix_that_a_noise_attack_corrupted():
+    pos, vel = _cv_target(30, 400)
+    early = range(4, 12)
+    runs = {}
+    for start in (0, 1):
+        recv, v = _noisy(pos, vel, seed=12, attack_sd=1.0, start=start)  # biased N(0, I) from step `start`
+        plain = _run(RobustTracker(LIDAR, white_fuse=True), recv, v)
+        mixed = _run(RobustTracker(LIDAR, white_fuse=True, mix_first_fix=True), recv, v)
+        runs[start] = (_err(plain, pos, early), _err(mixed, pos, early))
+    # From step 0 the fix is one more noisy sample: mixing in the average of all of them cuts the error by a third ...
+    assert runs[0][1] < 0.8 * runs[0][0], runs
+    # ... and from step 1 (a clean fix) the mixture stays close to it.
+    assert runs[1][1] < runs[0][1] and runs[1][1] < 0.35, runs
+    # Honest noise never scatters that wide: nothing changes.
+    recv, v = _noisy(pos, vel, seed=13)
+    for a, b in zip(_run(RobustTracker(LIDAR), recv, v), _run(RobustTracker(LIDAR, mix_first_fix=True), recv, v)):
+        assert torch.equal(a[K.OBS_POS], b[K.OBS_POS]) and torch.equal(a[K.OBS_RADIUS], b[K.OBS_RADIUS])
+    with pytest.raises(ConfigError, match="mix_first_fix.*1"):
+        RobustTracker(LIDAR, mix_first_fix=1)

@@ -206,6 +206,10 @@ class RobustTracker(PositionDefense):
             forward by the received velocities; one that does not is rejected, and a track whose
             own prediction has left that anchor rolls back to it (docs/robust-estimator.md, design
             item 12: a slow drift that passed the gate step by step). 0 (the default) turns this off.
+        mix_first_fix: for a tentative track amid a wide white scatter (a noise attack), output the
+            posterior mixture of "the first fix was clean" (the track) and "the first fix was one more
+            attacked sample" (the fallback average of every received position), weighted by how far
+            the fix lies from that average (design item 14). Off by default.
         dt, max_abs, state_prefix: see :class:`PositionDefense`.
 
     State (prefix ``rt``): ``x`` [n], ``P`` [n, n] (the filter; n = 4, or 6 with a velocity bias), ``hits`` /
@@ -222,9 +226,11 @@ class RobustTracker(PositionDefense):
     def __init__(self, params: RobustParams | None = None, *, table: Mapping[str, RobustParams] | None = None,
                  sensing="ideal", confirm: int = 3, reacquire: int = 6, reacquire_window: int = 20,
                  radius_k: float = 2.0, radius_cap: float = 0.3, bias_alpha: float = 0.1, white_fuse: bool = False,
-                 reconfirm: int = 0, rollback: int = 0, **kwargs) -> None:
+                 reconfirm: int = 0, rollback: int = 0, mix_first_fix: bool = False, **kwargs) -> None:
         if not isinstance(white_fuse, bool):
             raise ConfigError(f"white_fuse must be true or false, got {white_fuse!r}")
+        if not isinstance(mix_first_fix, bool):
+            raise ConfigError(f"mix_first_fix must be true or false, got {mix_first_fix!r}")
         if isinstance(reconfirm, bool) or not isinstance(reconfirm, int) or not 0 <= reconfirm <= 100:
             raise ConfigError(f"reconfirm must be an int in [0, 100] (steps; 0 = off), got {reconfirm!r}")
         if isinstance(rollback, bool) or not isinstance(rollback, int) or not (rollback == 0 or 2 <= rollback <= 100):
@@ -236,6 +242,7 @@ class RobustTracker(PositionDefense):
         self.white_fuse = white_fuse  # before the base class reads the state keys
         self.reconfirm = reconfirm
         self.rollback = rollback
+        self.mix_first_fix = mix_first_fix
         self.params = params  # (its sigma_bias sets the state size)
         super().__init__(**kwargs)
         if isinstance(confirm, bool) or not isinstance(confirm, int) or not 1 <= confirm <= 100:
@@ -562,6 +569,25 @@ class RobustTracker(PositionDefense):
         # --- output and its SD (per axis)
         est = torch.where(use_avg.unsqueeze(-1), avg, x[..., :2])
         sigma = torch.where(use_avg, torch.maximum(sd_avg, sd_track), sd_track)
+        if self.mix_first_fix:
+            # Two hypotheses for a tentative track amid a white scatter of spread s² far wider than the sensor's:
+            # H1, its first fix was clean (the track); H0, the first fix was one more attacked sample (the
+            # average of all n received positions). d = fix - average is N(0, s²(n-1)/n²) under H1 and
+            # N(0, s²(n-1)/n) under H0 (plus both estimates' own variances); equal prior odds.
+            s2 = avg_var
+            base = sd_track ** 2 + p.sigma_pos ** 2
+            nn = n.clamp_min(2.0)
+            v1 = s2 * (nn - 1) / nn ** 2 + base
+            v0 = s2 * (nn - 1) / nn + base
+            d2 = ((x[..., :2] - avg) ** 2).sum(-1)
+            log_lr = torch.log(v1 / v0) + 0.5 * d2 * (1.0 / v1 - 1.0 / v0)  # log p(d | H0) / p(d | H1), 2 axes
+            w0 = torch.sigmoid(log_lr)
+            mixing = (~confirmed & ~use_avg & white & (n >= self.confirm)
+                      & (avg_var > WHITE_SPREAD * p.sigma_pos ** 2))
+            w = torch.where(mixing, w0, torch.zeros_like(w0)).unsqueeze(-1)
+            est = torch.where(mixing.unsqueeze(-1), (1 - w) * x[..., :2] + w * avg, est)
+            var_mix = ((1 - w0) * sd_track ** 2 + w0 * sd_avg ** 2 + w0 * (1 - w0) * 0.5 * d2)
+            sigma = torch.where(mixing, var_mix.clamp_min(0).sqrt(), sigma)
         if self.rollback:
             # The newest anchor is this step's track; after a roll-back or a re-acquisition the younger
             # anchors are stale (they followed what was just rejected), and anchors without a fix take the first.
@@ -628,4 +654,5 @@ class RobustTracker(PositionDefense):
         return (f"RobustTracker({self.params!r}, confirm={self.confirm}, radius_k={self.radius_k}, "
                 f"radius_cap={self.radius_cap}" + (", white_fuse=True" if self.white_fuse else "")
                 + (f", reconfirm={self.reconfirm}" if self.reconfirm else "")
-                + (f", rollback={self.rollback})" if self.rollback else ")"))
+                + (f", rollback={self.rollback}" if self.rollback else "")
+                + (", mix_first_fix=True)" if self.mix_first_fix else ")"))
