@@ -34,11 +34,13 @@ view), in float64, batched in torch:
   SD; ``OBS_VEL`` is the filtered velocity;
 * **missing detections** (``OBS_DETECTED`` False, NaN/inf/huge values): the
   filter coasts on its prediction, its covariance grows;
-* **options** (off by default; docs/robust-estimator.md, design items 10-13):
+* **options** (off by default; docs/robust-estimator.md, design items 10-14):
   ``white_fuse`` (fuse a zero-mean noise attack with its measured spread),
   ``reconfirm`` (a lost track is not captured where an attack meets the truth),
-  ``rollback`` (dead-reckoned anchors undo a drift the gate followed), and a
-  per-track velocity bias in the state when the table's ``sigma_bias`` > 0.
+  ``rollback`` (dead-reckoned anchors undo a drift the gate followed),
+  ``mix_first_fix`` (weigh a possibly attacked first fix against the average
+  of what followed), and a per-track velocity bias in the state when the
+  table's ``sigma_bias`` > 0.
 
 It never reads a ``TRUE_*`` key and is not told which attack runs or when.
 """
