@@ -67,7 +67,7 @@ CASES: dict[str, Callable[[], Transform]] = {
     **{f"defense_dae_{h}": (lambda h=h: make_defense("dae", history=h)) for h in ("oracle", "received", "recursive")},
     "defense_robust_lidar": lambda: make_defense("robust", sensing="lidar"),
     "defense_robust_lidar_all_options": lambda: make_defense("robust", sensing="lidar", white_fuse=True,
-                                                             reconfirm=3, rollback=12),
+                                                             reconfirm=3, rollback=12, mix_first_fix=True),
     "defense_robust_radar_velocity_bias_state": lambda: make_defense("robust", sensing="radar", rollback=12,
                                                                      checkpoint=shipped_checkpoint("robust").with_name("robust_vbias.pt")),
     "sensing_noise": lambda: GaussianNoise(sigma_pos=0.1, sigma_vel=0.1, seed=0),
