@@ -414,3 +414,26 @@ def test_a_stale_or_malformed_cell_file_is_recomputed_with_a_warning(orca_cell_r
     msgs = [r.getMessage() for r in caplog.records]
     assert len(msgs) == 1 and str(path) in msgs[0] and "recomputed" in msgs[0] and reason in msgs[0]
     assert json.loads(path.read_text())["version"] == __version__ and pending_cells([cell], path.parent) == []
+
+
+
+REPO = Path(__file__).resolve().parents[1]
+SHIPPED_SWEEPS = sorted((REPO / "recipes" / "sweeps").glob("*.yaml"))
+
+
+@pytest.mark.parametrize("path", SHIPPED_SWEEPS, ids=[p.stem for p in SHIPPED_SWEEPS])
+def test_every_shipped_sweep_spec_builds_its_stacks(path, monkeypatch):
+    """Each shipped sweep loads, and every distinct row builds its transform stack (defense options spelled
+    right, checkpoints present, attacks and sensing valid) before any cell would run."""
+    from torchrl_daecrit.evaluation.stack import eval_stack_kwargs, stack_transforms
+
+    monkeypatch.chdir(REPO)  # the specs name checkpoints relative to the repository, as their commands run
+    spec = load_spec(path)
+    assert spec["name"] == path.stem
+    rows = sweep_rows(spec)
+    distinct = {json.dumps({k: v for k, v in r["config"].items() if k not in ("seed", "sets", "cases")},
+                           sort_keys=True, default=str): r["config"] for r in rows}
+    for cfg in distinct.values():
+        ts = stack_transforms(**eval_stack_kwargs(EvalConfig(**cfg), 0))
+        if cfg.get("defense", "none") != "none":
+            assert ts, cfg
