@@ -25,8 +25,8 @@ import torch
 from torchrl.envs.utils import step_mdp
 
 from torchrl_daecrit import keys
-from torchrl_daecrit.envs import CrowdNavEnv
 from torchrl_daecrit.defenses import make_defense
+from torchrl_daecrit.envs import CrowdNavEnv
 from torchrl_daecrit.errors import ConfigError
 from torchrl_daecrit.evaluation.config import parse_options
 from torchrl_daecrit.evaluation.stack import make_stack

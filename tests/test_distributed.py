@@ -416,7 +416,6 @@ def test_a_stale_or_malformed_cell_file_is_recomputed_with_a_warning(orca_cell_r
     assert json.loads(path.read_text())["version"] == __version__ and pending_cells([cell], path.parent) == []
 
 
-
 REPO = Path(__file__).resolve().parents[1]
 SHIPPED_SWEEPS = sorted((REPO / "recipes" / "sweeps").glob("*.yaml"))
 

@@ -304,19 +304,27 @@ def test_fit_gives_every_preset_and_a_consistent_filter():
     assert report["presets"]["lidar"]["val_rejected_at_gate"] < 0.01
 
 
+RADAR_BIAS = RobustParams(0.15, 0.1, 0.1, sigma_bias=0.05)
+
+
+def _radar_with_bias(pos, vel, seed):
+    """Radar-like sensing of ``[T, B, N, 2]`` tracks: 0.15 m / 0.1 m/s noise and a constant 0.05 m/s bias per track."""
+    g = torch.Generator().manual_seed(seed)
+    bias = 0.05 * torch.randn(1, *pos.shape[1:], generator=g, dtype=torch.float64)
+    recv = pos + 0.15 * torch.randn(pos.shape, generator=g, dtype=torch.float64)
+    return recv, vel + bias + 0.1 * torch.randn(vel.shape, generator=g, dtype=torch.float64), bias
+
+
 def test_velocity_bias_state_makes_the_filter_consistent_and_removes_the_bias():
     """Radar-like sensing with a constant velocity bias per track (design item 13)."""
     from torchrl_daecrit.training.fit_robust import run_unattacked
 
-    g = torch.Generator().manual_seed(11)
     pos, vel = _cv_target(80, 300)
-    bias = 0.05 * torch.randn(1, 300, 1, 2, generator=g, dtype=torch.float64)
-    recv = pos + 0.15 * torch.randn(pos.shape, generator=g, dtype=torch.float64)
-    v = vel + bias + 0.1 * torch.randn(vel.shape, generator=g, dtype=torch.float64)
+    recv, v, bias = _radar_with_bias(pos, vel, seed=11)
     ok = torch.ones(300, 80, dtype=torch.bool)
     runs = {}
     for name, params in {"folded": RobustParams(0.15, math.hypot(0.1, 0.05), 0.1),
-                         "state": RobustParams(0.15, 0.1, 0.1, sigma_bias=0.05)}.items():
+                         "state": RADAR_BIAS}.items():
         tracker = RobustTracker(params)
         assert tracker.n_state == (6 if name == "state" else 4)
         runs[name] = run_unattacked(tracker, recv[:, :, 0].transpose(0, 1).float(), v[:, :, 0].transpose(0, 1).float(),
@@ -325,7 +333,7 @@ def test_velocity_bias_state_makes_the_filter_consistent_and_removes_the_bias():
     assert runs["folded"]["nis"].mean() > 2.4, runs["folded"]["nis"].mean()
     assert 1.8 < runs["state"]["nis"].mean() < 2.2, runs["state"]["nis"].mean()
     # The bias is identified: after 80 steps the state's b is far closer to the true bias than zero is.
-    tracker = RobustTracker(RobustParams(0.15, 0.1, 0.1, sigma_bias=0.05))
+    tracker = RobustTracker(RADAR_BIAS)
     b_hat = _run(tracker, recv, v)[-1][tracker.state_key("x")][..., 4:6]
     err = (b_hat - bias[0]).norm(dim=-1).mean()
     assert err < 0.6 * bias.norm(dim=-1).mean(), (float(err), float(bias.norm(dim=-1).mean()))
@@ -361,15 +369,12 @@ def test_velocity_bias_state_fit_keeps_the_radar_gate_at_the_chi_square_point():
 
 def test_a_lost_track_forgets_the_bias_an_attack_taught_it():
     """Zero replacement through the origin: the static points it passes read as a bias equal to the velocity."""
-    g = torch.Generator().manual_seed(7)
     pos, vel = _cv_target(50, 200)  # passes through (0, 0) at t ~ 13
-    bias = 0.05 * torch.randn(1, 200, 1, 2, generator=g, dtype=torch.float64)
-    recv = pos + 0.15 * torch.randn(pos.shape, generator=g, dtype=torch.float64)
-    v = vel + bias + 0.1 * torch.randn(vel.shape, generator=g, dtype=torch.float64)
+    recv, v, bias = _radar_with_bias(pos, vel, seed=7)
     recv[1:] = 0.0
     runs = {}
     for forget in (True, False):
-        tracker = RobustTracker(RobustParams(0.15, 0.1, 0.1, sigma_bias=0.05))
+        tracker = RobustTracker(RADAR_BIAS)
         if not forget:
             tracker._forget_bias = lambda x, P, where: (x, P)
         out = _run(tracker, recv, v)
@@ -379,7 +384,7 @@ def test_a_lost_track_forgets_the_bias_an_attack_taught_it():
 
 
 def test_forgetting_the_bias_keeps_what_the_velocity_sensor_measures():
-    tracker = RobustTracker(RobustParams(0.15, 0.1, 0.1, sigma_bias=0.05))
+    tracker = RobustTracker(RADAR_BIAS)
     g = torch.Generator().manual_seed(1)
     A = torch.randn(5, 6, 6, generator=g, dtype=torch.float64)
     P = A @ A.mT + 0.1 * torch.eye(6, dtype=torch.float64)

@@ -131,6 +131,10 @@ class RobustParams:
     def as_list(self) -> list[float]:
         return [getattr(self, n) for n in _PARAM_NAMES]
 
+    def as_dict(self) -> dict[str, float]:
+        """``{column: value}`` in the table's column order."""
+        return {n: getattr(self, n) for n in _PARAM_NAMES}
+
     @classmethod
     def from_list(cls, values) -> RobustParams:
         return cls(*[float(v) for v in values])
@@ -586,7 +590,7 @@ class RobustTracker(PositionDefense):
             w0 = torch.sigmoid(log_lr)
             mixing = (~confirmed & ~use_avg & white & (n >= self.confirm)
                       & (avg_var > WHITE_SPREAD * p.sigma_pos ** 2))
-            w = torch.where(mixing, w0, torch.zeros_like(w0)).unsqueeze(-1)
+            w = w0.unsqueeze(-1)
             est = torch.where(mixing.unsqueeze(-1), (1 - w) * x[..., :2] + w * avg, est)
             var_mix = ((1 - w0) * sd_track ** 2 + w0 * sd_avg ** 2 + w0 * (1 - w0) * 0.5 * d2)
             sigma = torch.where(mixing, var_mix.clamp_min(0).sqrt(), sigma)

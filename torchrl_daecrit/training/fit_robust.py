@@ -142,8 +142,7 @@ def fit_robust(train: OrcaData, val: OrcaData, cfg: RobustFitConfig = RobustFitC
         table[preset] = RobustParams(p["sigma_pos"], sigma_vel, sigma_acc, gate=gate, dv_max=dv_max,
                                      bias_gate=bias_gate, sigma_bias=sigma_bias)
         after = run_unattacked(RobustTracker(table[preset]), pos, vel, det, ok)
-        columns = ("sigma_pos", "sigma_vel", "sigma_acc", "gate", "dv_max", "bias_gate", "sigma_bias")
-        per_preset[preset] = {**dict(zip(columns, table[preset].as_list())),
+        per_preset[preset] = {**table[preset].as_dict(),
                               "val_nis_mean": float(stats["nis"].mean()),
                               "val_nis_p999": float(np.quantile(stats["nis"], 0.999)),
                               "val_rejected_at_chi2": stats["rejected"], "val_rejected_at_gate": after["rejected"],

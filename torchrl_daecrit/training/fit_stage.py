@@ -68,9 +68,7 @@ def _fit(cfg: dict, train, val, logger) -> tuple[object, dict, dict]:
         model, report = fit_deployable(train, val)
         return model, report, report["summary"]
     if cfg["model"] == "robust":
-        from .fit_robust import fit_robust
-
-        from .fit_robust import RobustFitConfig
+        from .fit_robust import RobustFitConfig, fit_robust
 
         model, report = fit_robust(train, val, RobustFitConfig(velocity_bias_state=cfg["velocity_bias_state"]))
         return model, report, report["summary"]
