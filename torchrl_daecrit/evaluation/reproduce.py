@@ -380,7 +380,8 @@ def _trained_with(path: str) -> str:
     if not d or d.get("name", "none") == "none":
         return "trained without a defense" + loop
     history = f" (history {d['history']!r})" if d.get("name") == "dae" and d.get("history") else ""
-    return f"trained with defense {d.get('name')!r}{history}{loop}"
+    options = f" (options {d['options']!r})" if d.get("options") else ""
+    return f"trained with defense {d.get('name')!r}{history}{options}{loop}"
 
 
 def file_notes(rows: list[dict]) -> list[str]:

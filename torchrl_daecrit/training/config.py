@@ -72,6 +72,9 @@ DEFAULTS: dict[str, Any] = {
         "name": "none",
         "checkpoint": None,
         "history": "oracle",
+        # further constructor options of the defense (e.g. the robust tracker's white_fuse, reconfirm,
+        # rollback, mix_first_fix: docs/robust-estimator.md); validation and the final evaluation use them too
+        "options": {},
     },
     "init": {  # warm start: a planner checkpoint replaces the imitation stage (fine-tuning)
         "checkpoint": None,
@@ -150,6 +153,10 @@ _NULLABLE = {"defense.checkpoint", "init.checkpoint"}
 _POSITIVE = {"imitation.lr", "rl.lr"}
 #: Defenses that load a checkpoint file.
 _DEFENSES_WITH_CHECKPOINT = ("dae", "kalman", "ssr", "pid_piper", "deployable", "robust")
+#: Keys whose value is a free mapping of options (checked by _check_options, not against defaults).
+_FREE_MAPPINGS = {"defense.options"}
+#: Defense options a dedicated key sets (``defense.options`` may not set them again).
+_DEFENSE_KEYS = {"checkpoint": "defense.checkpoint", "history": "defense.history", "sensing": "sensing"}
 _NAME = re.compile(r"[A-Za-z0-9][A-Za-z0-9_.-]*")
 
 #: Keys of a defense-fit recipe (``stage: dae``) and their defaults.
@@ -218,7 +225,7 @@ def _walk(cfg: dict, defaults: dict, prefix: str = ""):
             valid = ", ".join(f"{prefix}{k}" for k in defaults)
             raise ConfigError(f"unknown config key {path!r}; valid keys here: {valid}")
         default = defaults[key]
-        if isinstance(default, dict):
+        if isinstance(default, dict) and path not in _FREE_MAPPINGS:
             if not isinstance(value, dict):
                 raise ConfigError(f"config key {path!r} must be a mapping, got {value!r}")
             yield from _walk(value, default, path + ".")
@@ -243,6 +250,21 @@ def _check_training_attacks(value: Any) -> Any:
     return list(value) if isinstance(value, list) else value
 
 
+def _check_options(path: str, value: Any) -> dict:
+    """``defense.options``: a mapping of constructor option names to plain values (the defense checks them when the
+    recipe's stack is built, ``envs.check_defense``); options a dedicated key sets are refused."""
+    if not isinstance(value, dict):
+        raise ConfigError(f"config key {path!r} must be a mapping of option names to values, got {value!r}")
+    for k, v in value.items():
+        if not (isinstance(k, str) and k.isidentifier()):
+            raise ConfigError(f"config key {path!r}: {k!r} is not an option name (a string like 'white_fuse')")
+        if k in _DEFENSE_KEYS:
+            raise ConfigError(f"config key {path!r}: option {k!r} is set by config key {_DEFENSE_KEYS[k]!r}; use that key")
+        if not (v is None or isinstance(v, (bool, int, float, str))):
+            raise ConfigError(f"config key '{path}.{k}'={v!r} must be a plain value (number, bool, string or null)")
+    return dict(value)
+
+
 def _check_robots(value: Any) -> Any:
     """``env.robots``: K in [1, 16], or a non-empty list of them (a curriculum over K)."""
     items = value if isinstance(value, list) else [value]
@@ -264,6 +286,8 @@ def _check_value(path: str, value: Any, default: Any, schema: _Schema = _VALUE) 
         return _check_robots(value)
     if path == "attack.names" and schema is _VALUE:
         return _check_training_attacks(value)
+    if path in _FREE_MAPPINGS and schema is _VALUE:
+        return _check_options(path, value)
     if path in schema.nullable:
         if value is None:
             return None
@@ -426,7 +450,8 @@ def apply_overrides(cfg: dict, overrides: list[str], defaults: dict = DEFAULTS) 
             if not isinstance(node, dict):
                 where = ".".join(parts[: i + 1])
                 raise ConfigError(f"config key {where!r} must be a mapping, got {node!r} (override {item!r})")
-        if parts[-1] not in defs:
+        free = ".".join(parts[:-1]) in _FREE_MAPPINGS and defaults is DEFAULTS  # e.g. defense.options.rollback=12
+        if parts[-1] not in defs and not free:
             raise ConfigError(f"unknown config key {path!r} in override {item!r}")
         node[parts[-1]] = value
     return cfg
