@@ -1,10 +1,24 @@
 """scripts/measure_tracker_drift.py: the robust tracker's error against time under an attack."""
+import importlib.util
 import json
 import subprocess
 import sys
 from pathlib import Path
 
+import pytest
+
 SCRIPT = Path(__file__).resolve().parents[1] / "scripts" / "measure_tracker_drift.py"
+
+
+def _error_of(*argv) -> str:
+    """The message the script exits with for ``argv`` (run in-process: the argument checks come first)."""
+    spec = importlib.util.spec_from_file_location("measure_tracker_drift", SCRIPT)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    with pytest.raises(SystemExit) as exc:
+        mod.main(list(argv))
+    assert exc.value.code not in (0, None)
+    return str(exc.value.code)
 
 
 def test_exact_velocities_do_not_drift_and_noisy_ones_do(tmp_path):
@@ -21,8 +35,7 @@ def test_exact_velocities_do_not_drift_and_noisy_ones_do(tmp_path):
 
 
 def test_bad_sizes_are_a_clear_error():
-    proc = subprocess.run([sys.executable, str(SCRIPT), "--batch", "0"], capture_output=True, text=True, timeout=120)
-    assert proc.returncode != 0 and "--batch 0" in proc.stderr
+    assert "--batch 0" in _error_of("--batch", "0")
 
 
 def _late_error(tmp_path, *extra):
@@ -44,15 +57,12 @@ def test_defense_options_reach_the_tracker(tmp_path):
 
 
 def test_a_bad_defense_option_is_a_clear_error():
-    proc = subprocess.run([sys.executable, str(SCRIPT), "--defense-option", "rollback=1"], capture_output=True,
-                          text=True, timeout=120)
-    assert proc.returncode != 0 and "rollback" in proc.stderr and "got 1" in proc.stderr
+    msg = _error_of("--defense-option", "rollback=1")
+    assert "rollback" in msg and "got 1" in msg
 
 
 def test_a_negative_attack_start_is_a_clear_error():
-    proc = subprocess.run([sys.executable, str(SCRIPT), "--attack-start", "-1"], capture_output=True, text=True,
-                          timeout=120)
-    assert proc.returncode != 0 and "--attack-start -1" in proc.stderr
+    assert "--attack-start -1" in _error_of("--attack-start", "-1")
 
 
 def test_attack_start_zero_corrupts_the_first_fix(tmp_path):
