@@ -421,3 +421,16 @@ def test_mix_first_fix_averages_in_a_first_fix_that_a_noise_attack_corrupted():
         assert torch.equal(a[K.OBS_POS], b[K.OBS_POS]) and torch.equal(a[K.OBS_RADIUS], b[K.OBS_RADIUS])
     with pytest.raises(ConfigError, match="mix_first_fix.*1"):
         RobustTracker(LIDAR, mix_first_fix=1)
+
+
+def test_mix_first_fix_keeps_a_clean_fix_followed_by_a_consistent_offset():
+    # Percentage from step 1 (p~ = 1.25 p, here a 0.56 m jump that then moves with the target): the later
+    # positions scatter by the sensor's noise around a moving offset, so the fix is far outside their
+    # scatter and fits neither hypothesis; it must not be averaged into the attacked positions.
+    pos, vel = _cv_target(30, 400)
+    recv, v = _noisy(pos, vel, seed=14)
+    recv[1:] = 1.25 * recv[1:]
+    early = range(2, 16)
+    plain = _err(_run(RobustTracker(LIDAR, white_fuse=True, rollback=12), recv, v), pos, early)
+    mixed = _err(_run(RobustTracker(LIDAR, white_fuse=True, rollback=12, mix_first_fix=True), recv, v), pos, early)
+    assert mixed <= plain + 1e-3, (mixed, plain)

@@ -215,7 +215,8 @@ class RobustTracker(PositionDefense):
         mix_first_fix: for a tentative track amid a wide white scatter (a noise attack), output the
             posterior mixture of "the first fix was clean" (the track) and "the first fix was one more
             attacked sample" (the fallback average of every received position), weighted by how far
-            the fix lies from that average (design item 14). Off by default.
+            the fix lies from the positions received after it; a fix far outside their scatter (a
+            consistent offset from step 1) is kept (design item 14). Off by default.
         dt, max_abs, state_prefix: see :class:`PositionDefense`.
 
     State (prefix ``rt``): ``x`` [n], ``P`` [n, n] (the filter; n = 4, or 6 with a velocity bias), ``hits`` /
@@ -223,7 +224,8 @@ class RobustTracker(PositionDefense):
     ``ch_hits`` (the challenger), ``bias`` (the EWMA of whitened innovations),
     ``avg`` / ``avg_n`` / ``avg_var`` / ``avg_e`` / ``avg_c`` (the fallback average,
     its residual scale, last residual and lag-1 covariance), ``sigma`` (output SD); with the options,
-    ``wm`` (white-fuse mode), ``lost`` / ``rej`` / ``rehits`` (reconfirm), ``an`` / ``an_var`` (the anchors).
+    ``wm`` (white-fuse mode), ``lost`` / ``rej`` / ``rehits`` (reconfirm), ``an`` / ``an_var`` (the anchors),
+    ``o_mean`` / ``o_n`` / ``o_m2`` (the positions received after the first fix: mix_first_fix).
     ``DEFENSE_ACTIVE`` marks entries whose received position was not accepted.
     """
 
@@ -320,7 +322,8 @@ class RobustTracker(PositionDefense):
                 "avg_var": ((), f), "avg_e": ((2,), f), "avg_c": ((), f), "sigma": ((), f),
                 **({"wm": ((), b)} if self.white_fuse else {}),
                 **({"lost": ((), b), "rej": ((), i), "rehits": ((), i)} if self.reconfirm else {}),
-                **({"an": ((self.rollback, 2), f), "an_var": ((self.rollback,), f)} if self.rollback else {})}
+                **({"an": ((self.rollback, 2), f), "an_var": ((self.rollback,), f)} if self.rollback else {}),
+                **({"o_mean": ((2,), f), "o_n": ((), f), "o_m2": ((), f)} if self.mix_first_fix else {})}
 
     def _measure(self, inp: DefenseInput):
         """(z_p, p_ok, z_v, v_ok) in float64; missing / non-finite / impossible entries are not ok."""
@@ -380,7 +383,9 @@ class RobustTracker(PositionDefense):
                 **({"lost": torch.zeros(shape, dtype=torch.bool, device=z_p.device),
                     "rej": torch.zeros(shape, **i64), "rehits": torch.zeros(shape, **i64)} if self.reconfirm else {}),
                 **({"an": x[..., None, :2].expand(*shape, self.rollback, 2).clone(),
-                    "an_var": P[..., None, 0, 0].expand(*shape, self.rollback).clone()} if self.rollback else {})}
+                    "an_var": P[..., None, 0, 0].expand(*shape, self.rollback).clone()} if self.rollback else {}),
+                **({"o_mean": z_p.clone(), "o_n": torch.zeros(shape, **f64), "o_m2": torch.zeros(shape, **f64)}
+                   if self.mix_first_fix else {})}
 
     # ------------------------------------------------------------------ filter
     def step_filter(self, state: dict, z_p, p_ok, z_v, v_ok, t=None) -> tuple[torch.Tensor, dict, dict]:
@@ -576,20 +581,33 @@ class RobustTracker(PositionDefense):
         est = torch.where(use_avg.unsqueeze(-1), avg, x[..., :2])
         sigma = torch.where(use_avg, torch.maximum(sd_avg, sd_track), sd_track)
         if self.mix_first_fix:
-            # Two hypotheses for a tentative track amid a white scatter of spread s² far wider than the sensor's:
-            # H1, its first fix was clean (the track); H0, the first fix was one more attacked sample (the
-            # average of all n received positions). d = fix - average is N(0, s²(n-1)/n²) under H1 and
-            # N(0, s²(n-1)/n) under H0 (plus both estimates' own variances); equal prior odds.
-            s2 = avg_var
+            # The received positions after the first fix, dead-reckoned to now (Welford: mean m, spread s² per
+            # axis, count k); a re-acquisition starts them again. Two hypotheses for a tentative track amid a
+            # white scatter far wider than the sensor's: H1, its first fix was clean (the track); H0, the first
+            # fix was one more attacked sample (the average of all received positions). d = fix - m is
+            # N(0, s²/k) under H1 and N(0, s²(1 + 1/k)) under H0 (plus the track's and the sensor's variance);
+            # equal prior odds. A fix far outside the scatter fits neither: it was followed by a consistent
+            # offset (a deterministic attack from step 1), and the fix stays.
+            o_mean = state["o_mean"] + dt * x[..., 2:4]
+            o_upd = p_ok & (state["avg_n"] >= 1)
+            o_n = state["o_n"] + o_upd.to(torch.float64)
+            o_e = z_p - o_mean
+            o_mean = torch.where(o_upd.unsqueeze(-1), o_mean + o_e / o_n.clamp_min(1.0).unsqueeze(-1), o_mean)
+            o_m2 = torch.where(o_upd, state["o_m2"] + 0.5 * (o_e * (z_p - o_mean)).sum(-1), state["o_m2"])
+            o_mean = torch.where(swap.unsqueeze(-1), x[..., :2], o_mean)
+            o_n = torch.where(swap, torch.zeros_like(o_n), o_n)
+            o_m2 = torch.where(swap, torch.zeros_like(o_m2), o_m2)
+            k = o_n.clamp_min(2.0)
+            s2 = o_m2 / (k - 1)
             base = sd_track ** 2 + p.sigma_pos ** 2
-            nn = n.clamp_min(2.0)
-            v1 = s2 * (nn - 1) / nn ** 2 + base
-            v0 = s2 * (nn - 1) / nn + base
-            d2 = ((x[..., :2] - avg) ** 2).sum(-1)
+            v1 = s2 / k + base
+            v0 = s2 * (1 + 1 / k) + base
+            d2 = ((x[..., :2] - o_mean) ** 2).sum(-1)
             log_lr = torch.log(v1 / v0) + 0.5 * d2 * (1.0 / v1 - 1.0 / v0)  # log p(d | H0) / p(d | H1), 2 axes
             w0 = torch.sigmoid(log_lr)
-            mixing = (~confirmed & ~use_avg & white & (n >= self.confirm)
-                      & (avg_var > WHITE_SPREAD * p.sigma_pos ** 2))
+            mixing = (~confirmed & ~use_avg & white & (o_n >= self.confirm)
+                      & (s2 > WHITE_SPREAD * p.sigma_pos ** 2) & (d2 <= p.gate * v0))
+            d2 = ((x[..., :2] - avg) ** 2).sum(-1)  # the spread between the two hypotheses' estimates
             w = w0.unsqueeze(-1)
             est = torch.where(mixing.unsqueeze(-1), (1 - w) * x[..., :2] + w * avg, est)
             var_mix = ((1 - w0) * sd_track ** 2 + w0 * sd_avg ** 2 + w0 * (1 - w0) * 0.5 * d2)
@@ -613,6 +631,8 @@ class RobustTracker(PositionDefense):
             new.update(lost=lost & ~swap, rej=rej, rehits=rehits)
         if self.rollback:
             new.update(an=an, an_var=an_var)
+        if self.mix_first_fix:
+            new.update(o_mean=o_mean, o_n=o_n, o_m2=o_m2)
         return est, new, {"nis": nis, "accept": accept, "tested": p_ok, "swap": swap, "use_avg": use_avg,
                           "bias_stat": bias_stat, "fused": fused, "contra": contra, "roll": roll,
                           "anchor_d2": anchor_d2}
