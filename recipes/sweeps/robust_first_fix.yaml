@@ -1,7 +1,8 @@
 # The robust tracker's mix_first_fix option (docs/robust-estimator.md, design item 14) on the noise
 # attacks, where the first fix may be one more attacked sample: lidar, the planner trained behind the
-# tracker, 1 x 200 cases, 1..10 obstacles, test seeds 23 and 37 (37 ran once, after the option was fixed),
-# on top of white_fuse, reconfirm 3 and rollback 12.
+# tracker, 1 x 200 cases, 1..10 obstacles, test seeds 23 and 37 (37 first ran after the option's first
+# version was fixed), on top of white_fuse, reconfirm 3 and rollback 12. The documented cells are the
+# option's second version (it weighs the fix against the positions received after it).
 #   daecrit sweep recipes/sweeps/robust_first_fix.yaml --out out/sweep_robust_first_fix --executor processes --workers 2
 name: robust_first_fix
 planners:
