@@ -2,6 +2,10 @@
 
     python scripts/bench_train.py --json out/bench_train.json [--episodes 64] [--baseline-commit SHA]
     python scripts/bench_train.py --json out/bench_train.json --from-run runs/crit_lstm_fast
+    python scripts/bench_train.py --json out/bench_train_sarl.json --recipe sarl_fast --no-async
+
+``--recipe`` picks the fast recipe whose net, env and settings the RL stages and the update use
+(default ``crit_lstm_fast``; e.g. ``sarl_fast`` for SARL).
 
 One run measures, each in a fresh subprocess (one torch thread):
 
@@ -68,7 +72,7 @@ def reference_batch_s(blocks: int = 5, per_block: int = 50) -> dict:
     return {"median_s": statistics.median(times), "blocks_s": times}
 
 
-def measure(batches: int, episodes: int, batch: int, extra: list[str]) -> dict:
+def measure(batches: int, episodes: int, batch: int, extra: list[str], recipe: str = "crit_lstm_fast") -> dict:
     import torch  # noqa: F401
     from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
@@ -76,7 +80,7 @@ def measure(batches: int, episodes: int, batch: int, extra: list[str]) -> dict:
     from torchrl_daecrit.training.config import load_recipe
     from torchrl_daecrit.training.value_rl import ValueTrainer
 
-    cfg = load_recipe(recipe_path("crit_lstm_fast"), [
+    cfg = load_recipe(recipe_path(recipe), [
         "imitation.episodes=64", "imitation.epochs=1", f"rl.episodes={episodes}", f"rl.batches_per_episode={batches}",
         f"env.batch={batch}", "validation.every=0", "final_eval.cases=0", f"checkpoint.every={10 * episodes}", *extra,
     ])
@@ -121,7 +125,7 @@ def _observations(batch: int, n: int, g):
             K.OBS_MASK: torch.arange(n) < count}
 
 
-def update_batch_s(blocks: int = 5, per_block: int = 40) -> dict:
+def update_batch_s(blocks: int = 5, per_block: int = 40, recipe: str = "crit_lstm_fast") -> dict:
     """One SGD update of the package's ``Learner`` (batch 100, 10 obstacle slots, 1..10 real) on a
     5,000-transition buffer, timed in blocks alternating with reference blocks (same load)."""
     import torch
@@ -133,7 +137,7 @@ def update_batch_s(blocks: int = 5, per_block: int = 40) -> dict:
     from torchrl_daecrit.training.learner import Learner
 
     torch.manual_seed(0)
-    lr = Learner(load_recipe(recipe_path("crit_lstm_fast"), ["rl.capacity=5000"]))
+    lr = Learner(load_recipe(recipe_path(recipe), ["rl.capacity=5000"]))
     g = torch.Generator().manual_seed(0)
     nxt = _observations(5000, 10, g)
     nxt[K.REWARD] = torch.randn(5000, 1, generator=g) * 0.1
@@ -152,7 +156,7 @@ def update_batch_s(blocks: int = 5, per_block: int = 40) -> dict:
             "reference_batches_per_update": statistics.median(a / b for a, b in zip(ours, ref))}
 
 
-def worker(cases: list[dict], episodes: int, batch: int) -> dict:
+def worker(cases: list[dict], episodes: int, batch: int, recipe: str = "crit_lstm_fast") -> dict:
     """One code version's measurements (runs in its own process)."""
     import torch
 
@@ -162,7 +166,7 @@ def worker(cases: list[dict], episodes: int, batch: int) -> dict:
     out = []
     ref_before = reference_batch_s()
     for c in cases:
-        m = measure(c["batches"], episodes, batch, c["extra"])
+        m = measure(c["batches"], episodes, batch, c["extra"], recipe)
         ref_after = reference_batch_s()
         m["name"] = c["name"]
         # the yardstick timed just before and just after the case (the load changes over minutes)
@@ -170,7 +174,8 @@ def worker(cases: list[dict], episodes: int, batch: int) -> dict:
         m["reference_batches_per_episode"] = m["s_per_episode"] / m["reference_batch_s"]
         out.append(m)
         ref_before = ref_after
-    return {"package": str(Path(torchrl_daecrit.__file__).parent), "update_batch": update_batch_s(), "cases": out}
+    return {"package": str(Path(torchrl_daecrit.__file__).parent), "recipe": recipe,
+            "update_batch": update_batch_s(recipe=recipe), "cases": out}
 
 
 CASES = [
@@ -185,7 +190,7 @@ def run_worker(root: Path, cases: list[dict], args) -> dict:
     load_before = os.getloadavg()
     proc = subprocess.run(
         [sys.executable, str(Path(__file__).resolve()), "--worker", json.dumps(cases), "--episodes", str(args.episodes),
-         "--batch", str(args.batch)],
+         "--batch", str(args.batch), "--recipe", args.recipe],
         cwd=root, env=env, capture_output=True, text=True,
     )
     if proc.returncode != 0:
@@ -205,16 +210,17 @@ def main() -> None:
     ap.add_argument("--json", default="out/bench_train.json")
     ap.add_argument("--episodes", type=int, default=64)
     ap.add_argument("--batch", type=int, default=32)
+    ap.add_argument("--recipe", default="crit_lstm_fast", help="the fast recipe measured (default: crit_lstm_fast)")
     ap.add_argument("--baseline-commit", default=None, help="also measure this commit (a git worktree of it)")
     ap.add_argument("--no-async", action="store_true", help="skip the rl.async=true case")
     ap.add_argument("--from-run", default=None, help="a finished run directory to report")
     ap.add_argument("--worker", default=None, help=argparse.SUPPRESS)
     args = ap.parse_args()
     if args.worker is not None:
-        print(json.dumps(worker(json.loads(args.worker), args.episodes, args.batch)))
+        print(json.dumps(worker(json.loads(args.worker), args.episodes, args.batch, args.recipe)))
         return
     out: dict = {"machine": {"cpus": os.cpu_count(), "platform": platform.platform(), "load_avg_start": os.getloadavg()},
-                 "episodes": args.episodes, "env_batch": args.batch, "commit": git_head(ROOT)}
+                 "episodes": args.episodes, "env_batch": args.batch, "recipe": args.recipe, "commit": git_head(ROOT)}
     cases = CASES + ([] if args.no_async else [ASYNC_CASE])
     out["current"] = run_worker(ROOT, cases, args)
     if args.baseline_commit:

@@ -128,3 +128,26 @@ def test_lookahead_actions_identical_to_one_pass():
 def test_bad_chunk_rows_is_refused(bad):
     with pytest.raises(ValueError, match="chunk_rows"):
         SARLValue(chunk_rows=bad)
+
+
+def test_padding_rows_are_left_out_of_the_row_layers_with_the_same_values_and_gradients(monkeypatch):
+    # Training batches hold 1..10 real obstacles in 10 slots: the row layers run on the real rows only.
+    torch.manual_seed(2)
+    net = SARLValue()
+    s, r, m = random_inputs((100,), 10, seed=2)
+    seen = []
+    inner = net.mlp1[0].forward
+    monkeypatch.setattr(net.mlp1[0], "forward", lambda x: seen.append(x.shape[0]) or inner(x))
+    got = net(s, r, m)
+    assert seen == [int(m.sum())] and seen[0] < m.numel()
+    want = reference_value(net, s, torch.nan_to_num(r), m)
+    torch.testing.assert_close(got, want, rtol=1e-6, atol=1e-7)
+    g_got = torch.autograd.grad(got.sum(), list(net.parameters()))
+    g_want = torch.autograd.grad(want.sum(), list(net.parameters()))
+    for a, b in zip(g_got, g_want):
+        assert torch.isfinite(a).all()
+        torch.testing.assert_close(a, b, rtol=1e-5, atol=1e-6 * float(b.abs().max()) + 1e-9)
+    seen.clear()
+    full = torch.ones_like(m)
+    net(s, torch.nan_to_num(r), full)  # no padding: the plain pass over all rows
+    assert seen == [m.shape[0]]  # one [100, 10, 13] input

@@ -16,6 +16,12 @@ B x 81 states at once: at B = 256 and 10 obstacles every [rows, 100] activation 
 therefore runs the states in chunks of at most ``chunk_rows`` obstacle rows (the
 activations stay in cache) and applies the ReLUs in place. Each state's arithmetic
 is unchanged: a chunk is the same computation on fewer states (docs/benchmarks.md).
+
+Padding: where some obstacle slots are padding (a training batch with 1..10 real obstacles
+in 10 slots, a scene with fewer obstacles than slots), the per-row layers run on the real
+rows only and their outputs are put back in their slots, with zeros in the padding ones.
+The padding rows' terms were exact zeros in the mean, the softmax and the weighted sum,
+so every sum adds the same terms in the same order (docs/benchmarks.md, "SARL's padding").
 """
 from __future__ import annotations
 
@@ -106,9 +112,43 @@ class SARLValue(nn.Module):
         return out.reshape(*lead, 1)
 
     def _value(self, self_state: torch.Tensor, rows: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
+        full = mask.bool().expand(rows.shape[:-1])
+        if rows.shape[-2] > 1 and not bool(full.all()):
+            return self._value_real_rows(self_state, rows, full)
         w, h = self.attention_weights(rows, mask)
         crowd = (w.unsqueeze(-1) * h).sum(-2)
         return self.mlp3(torch.cat([self_state, crowd], -1))
+
+    def _value_real_rows(self, self_state: torch.Tensor, rows: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
+        """``_value`` with the per-row layers run on the real rows only (module docstring, "Padding").
+
+        The padding rows' terms are exact zeros in the masked mean, the softmax and the weighted sum, so
+        they are left out of the row layers and put back as zeros where the sums are taken: every sum
+        adds the same terms in the same order as the padded computation.
+        """
+        lead, n = rows.shape[:-2], rows.shape[-2]
+        mask = mask.reshape(-1, n)
+        rows = rows.reshape(-1, n, rows.shape[-1])
+        real = mask.nonzero(as_tuple=True)  # (state, slot) of every real row
+        e_real = _mlp_(self.mlp1, rows[real])  # [R, 100]
+        e = e_real.new_zeros(*mask.shape, e_real.shape[-1]).index_put(real, e_real)
+        m = mask.unsqueeze(-1)
+        count = mask.sum(-1, keepdim=True).clamp_min(1).unsqueeze(-1).to(e.dtype)
+        mean = (e * m).sum(-2, keepdim=True) / count  # [S, 1, 100]
+        first, d = self.attention[0], e.shape[-1]
+        pre = (nn.functional.linear(e_real, first.weight[:, :d], first.bias)
+               + nn.functional.linear(mean, first.weight[:, d:])[real[0], 0])
+        s_real = _mlp_(self.attention[1:], pre).squeeze(-1)  # [R]
+        scores = s_real.new_full(mask.shape, float("-inf")).index_put(real, s_real)
+        top = scores.amax(-1, keepdim=True)
+        top = torch.where(torch.isfinite(top), top, torch.zeros((), dtype=top.dtype))
+        w = torch.exp(scores - top) * mask
+        w = w / w.sum(-1, keepdim=True).clamp_min(torch.finfo(w.dtype).tiny)
+        h_real = _mlp_(self.mlp2, e_real)  # [R, 50]
+        h = h_real.new_zeros(*mask.shape, h_real.shape[-1]).index_put(real, h_real)
+        crowd = (w.unsqueeze(-1) * h).sum(-2)
+        self_state = self_state.expand(*lead, self_state.shape[-1]).reshape(-1, self_state.shape[-1])
+        return self.mlp3(torch.cat([self_state, crowd], -1)).reshape(*lead, 1)
 
 
 def _mlp_(layers: nn.Sequential, x: torch.Tensor) -> torch.Tensor:
