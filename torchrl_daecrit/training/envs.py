@@ -125,7 +125,8 @@ def eval_config(cfg: dict, cases: int, seed: int, obstacles) -> EvalConfig:
     """The evaluation protocol's config of a validation run of the recipe's planner and defense."""
     d = cfg["defense"]
     return EvalConfig(planner=cfg["net"], defense=d["name"], defense_checkpoint=d["checkpoint"],
-                      dae_history=d["history"], defense_options=dict(d.get("options", {})), obstacles=tuple(obstacles), sets=1, cases=cases, seed=seed,
+                      dae_history=d["history"], defense_options=dict(d.get("options", {})),
+                      obstacles=tuple(obstacles), sets=1, cases=cases, seed=seed,
                       scenario=cfg["env"]["scenario"], robot_visible=cfg["env"]["robot_visible"],
                       robots=robots_of(cfg), lookahead=lookahead_of(cfg), shared_intent=cfg.get("shared_intent", False))
 
