@@ -79,7 +79,8 @@ def test_reproduce_table1_quick_runs_fast_with_the_papers_layout(table1_quick):
                                                  f"{label} SD (paper)"]
     assert [(r[0], r[1]) for r in body] == [("N", "Crit-LSTM"), ("N", "DAE-Crit-LSTM"), ("Y", "Crit-LSTM"),
                                             ("Y", "DAE-Crit-LSTM")]
-    assert [r[2] for r in body] == ["-", "oracle", "-", "oracle"]
+    # the oracle history reads the true previous state: the cell, the note and the JSON rows say PRIVILEGED
+    assert [r[2] for r in body] == ["-", "oracle (PRIVILEGED)", "-", "oracle (PRIVILEGED)"]
     col = header.index("Success mean (paper)")
     assert [float(r[col]) for r in body] == [PAPER_TABLE1[(r[0], r[1])]["success"][0] for r in body]
     for r in body:  # our rates are rates and add up to 1
@@ -87,8 +88,10 @@ def test_reproduce_table1_quick_runs_fast_with_the_papers_layout(table1_quick):
         assert s + c + t == pytest.approx(1.0)
     md = (out / "table1.md").read_text()
     assert "quick run: 3 test sets x 20 cases per row (paper: 10 x 200)" in md
-    assert "DAE history mode of the DAE rows: oracle" in md
+    assert "DAE history mode of the DAE rows: oracle, PRIVILEGED: the DAE is handed the true previous state" in md
     meta = json.loads((out / "table1.json").read_text())
+    assert [r.get("privileged") for r in meta["rows"]] == [
+        None, ["DAE history 'oracle' (the true previous state)"], None, ["DAE history 'oracle' (the true previous state)"]]
     assert meta["sizes"] == {"sets": 3, "cases": 20} and meta["cells"] == 12
     assert len(list((out / "cells").glob("*.json"))) == 12
 
@@ -199,7 +202,7 @@ def test_table_builders_follow_the_papers_rows():
     rows3 = experiment_rows("table3", opts)
     t3 = build_table3([(r, _fake_summary([0.9, 0.9])) for r in rows3])
     assert [r[0] for r in t3.rows] == ["Kalman Filter", "SSR", "PID-Piper", "Delorean", "DAE"]
-    assert [r[2] for r in t3.rows] == ["-", "-", "-", "-", "oracle"]
+    assert [r[2] for r in t3.rows] == ["-", "-", "-", "-", "oracle (PRIVILEGED)"]
     assert all(r["config"]["attack_targets"] == 1 and (r["config"]["attack_start"], r["config"]["attack_end"]) == (10, 20)
                for r in rows3)
     rows4 = experiment_rows("table4", opts)

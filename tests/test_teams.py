@@ -169,7 +169,7 @@ def _summary(team, success, per_robot):
 def test_teams_table_lists_team_and_per_robot_success():
     spec = {"labels": {"robots": 2, "attack": "Y", "defense": "dae", "method": "DAE-Crit-LSTM", "dae_history": "oracle"}}
     t = build_teams([(spec, _summary(0.5, 0.75, [1.0, 0.5]))])
-    assert t.rows[0][:6] == [2, "Y", "dae", "DAE-Crit-LSTM", "oracle", 0.5] and t.rows[0][-1] == "1.000 / 0.500"
+    assert t.rows[0][:6] == [2, "Y", "dae", "DAE-Crit-LSTM", "oracle (PRIVILEGED)", 0.5] and t.rows[0][-1] == "1.000 / 0.500"
     assert "| 2 | Y | dae |" in t.to_markdown()
 
 

@@ -115,7 +115,8 @@ def _add_eval_flags(p: argparse.ArgumentParser) -> None:
     p.add_argument("--defense-checkpoint", default=None,
                    help="weights of dae, kalman, ssr, pid_piper, deployable (default: the shipped one in checkpoints/)")
     p.add_argument("--dae-history", default="oracle", choices=DAE_HISTORIES,
-                   help="the DAE's history: oracle (the paper), recursive or received")
+                   help="the DAE's history: oracle (the paper; PRIVILEGED: the true previous state), recursive "
+                        "or received (deployable)")
     p.add_argument("--attack", default="none", choices=ATTACKS, help="the position deception attack (Sec. VII-B)")
     p.add_argument("--attack-scale", type=float, default=None,
                    help="biased: noise scale, percentage: factor, delay: steps (default: the attack's own)")
@@ -248,6 +249,8 @@ def cmd_evaluate(args) -> int:
         _check_not_an_input("--json", args.json, cfg)
     result = evaluate(cfg, progress=not args.quiet)
     print(_summary(result))
+    if result.get("privileged"):
+        print("PRIVILEGED (not deployable): reads " + "; ".join(result["privileged"]))
     if args.json:
         _write_json(args.json, result)
     return 0
@@ -580,7 +583,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--checkpoint-dir", default=None, help="folder of the planner weights (default: checkpoints/)")
     p.add_argument("--defense-dir", default=None, help="folder of the defense weights dae.pt, ssr.pt, pid_piper.pt, deployable.pt, robust.pt and an optional kalman.pt (a fitted Kalman model, docs/sensing-defenses.md; default: checkpoints/)")
     p.add_argument("--dae-history", default="oracle", choices=DAE_HISTORIES,
-                   help="DAE history mode: oracle (the paper), recursive, received")
+                   help="DAE history mode: oracle (the paper; PRIVILEGED: the true previous state), recursive, "
+                        "received (deployable)")
     p.add_argument("--sensing", default="ideal", choices=SENSING, help=_SENSING_HELP + " (every row)")
     p.add_argument("--lookahead", default="received", choices=LOOKAHEADS,
                    help=_LOOKAHEAD_HELP + " (every learned-planner row; the tables say which)")

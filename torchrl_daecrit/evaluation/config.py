@@ -12,7 +12,7 @@ from ..envs.scenarios import CASE_MODES, SCENARIOS
 from ..errors import ConfigError
 
 __all__ = ["EvalConfig", "PLANNERS", "DAE_HISTORIES", "SCENE_CAPACITY", "check_scene_capacity", "parse_obstacle_range",
-           "parse_options"]
+           "parse_options", "dae_history_label", "privileged_reads"]
 
 PLANNERS = ("orca", "crit_lstm", "lstm_rl", "sarl", "cadrl")
 DAE_HISTORIES = ("oracle", "recursive", "received")
@@ -20,6 +20,38 @@ DAE_HISTORIES = ("oracle", "recursive", "received")
 #: Circle crossing's rejection sampling (radius 4, separation 0.8 m) caps it at 20,
 #: below the count where placement starts failing (docs/benchmarks.md).
 SCENE_CAPACITY = {"circle_crossing": 20, "square_crossing": MAX_OBSTACLES}
+
+
+def privileged_reads(config: Mapping) -> list[str]:
+    """What an evaluation config (an ``EvalConfig.to_dict()``) reads that a deployed robot does not have.
+
+    Empty for a deployable config. Otherwise one phrase per PRIVILEGED input, for the notes of the
+    result files: a lookahead mode other than ``received`` (the true next state, docs/planner.md
+    "Lookahead modes"), the DAE's ``oracle`` history (the true previous state, the paper's setting,
+    Sec. V) and Delorean's attack window and mask (the attacker's schedule, as the paper simulates it,
+    Sec. VII-D).
+
+    >>> privileged_reads({"defense": "dae", "dae_history": "oracle"})
+    ["DAE history 'oracle' (the true previous state)"]
+    >>> privileged_reads({"defense": "dae", "dae_history": "received", "lookahead": "received"})
+    []
+    """
+    out = []
+    lookahead = config.get("lookahead", "received")
+    if lookahead != "received":
+        out.append(f"lookahead {lookahead!r} (the true next state)")
+    if config.get("defense") == "dae" and config.get("dae_history", "oracle") == "oracle":
+        out.append("DAE history 'oracle' (the true previous state)")
+    if config.get("defense") == "delorean":
+        out.append("Delorean's attack window and mask (the attacker's schedule)")
+    return out
+
+
+def dae_history_label(history: str) -> str:
+    """A DAE history mode as tables, figures and notes show it: ``oracle`` is marked PRIVILEGED."""
+    return f"{history} (PRIVILEGED)" if history == "oracle" else history
+
+
 #: Defenses that read a checkpoint file (``defense_checkpoint`` is meaningless for the others).
 _DEFENSES_WITHOUT_CHECKPOINT = ("none", "delorean")
 

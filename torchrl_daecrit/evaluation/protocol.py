@@ -34,7 +34,7 @@ from ..envs.crowd import CrowdNavEnv
 from ..envs.scenarios import Scenario, crowdnav_case, test_case
 from ..errors import ConfigError
 from ..planning.lookahead import NEXT_STATE_MODES
-from .config import EvalConfig
+from .config import EvalConfig, privileged_reads
 from .metrics import ErrorMeter, ratio
 from .planners import make_planner, weights_record
 from .stack import eval_stack_kwargs, make_stack
@@ -297,6 +297,8 @@ def evaluate(cfg: EvalConfig, progress: bool = False, policy=None, action_mode: 
         outcomes.extend(r["outcomes"])
     result = aggregate_sets(sets)
     result["config"] = cfg.to_dict()
+    if privileged := privileged_reads(result["config"]):
+        result["privileged"] = privileged  # what it reads that a deployed robot has not (evaluation.config)
     result["weights"] = weights_record(cfg)  # resolved path + sha256 of the planner's and defense's weights
     result["version"] = __version__
     result["wall_time_s"] = time.perf_counter() - t0

@@ -44,7 +44,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from .. import __version__
-from .config import DAE_HISTORIES, EvalConfig
+from .config import DAE_HISTORIES, EvalConfig, dae_history_label, privileged_reads
 from ..checkpoint_io import atomic_write_json
 from ..errors import ConfigError
 from ..provenance import git_commit
@@ -446,7 +446,7 @@ _TABLE_NOTES = {
                "Strength: mean |p_received - p_true| over the attacked entries the robot received along the runs."],
     "table3": ["Attack: Biased(1) on one obstacle per case (drawn per episode), steps 10..20 inclusive.",
                "Correction error: mean |p_hat - p_true| over the attacked entries; the last column over all entries.",
-               "Delorean is given the attack window as an oracle (as the paper)."],
+               "Delorean is given the attack window as an oracle (PRIVILEGED, as the paper simulates it)."],
     "table4": ["Attack Y: Biased(2) on every obstacle from step 1 (Table I protocol)."],
     "teams": ["K learned robots per case, each with its own view, attack and defense (Algorithm 2); "
               "0..5 ORCA obstacles that ignore the robots.",
@@ -483,7 +483,8 @@ def _write_table(name: str, opts: ReproduceOptions, table: Table, rows, summarie
     csv_path.write_text(table.to_csv())
     atomic_write_json(js, {**_meta(name, opts, stats), "table": table.to_dict(),
                        "rows": [{"id": r["id"], "labels": r["labels"], "config": {**r["config"], "obstacles": list(r["config"]["obstacles"])},
-                                 "weights": weights_record(EvalConfig(**r["config"])), "summary": s}
+                                 "weights": weights_record(EvalConfig(**r["config"])), "summary": s,
+                                 **({"privileged": priv} if (priv := privileged_reads(r["config"])) else {})}
                                 for r, s in zip(rows, summaries)]})
     return {"markdown": str(md), "csv": str(csv_path), "json": str(js), "table": table}
 
@@ -501,7 +502,9 @@ def run_table(name: str, opts: ReproduceOptions) -> dict:
     rows = experiment_rows(name, opts)
     results, owner, stats = _run_rows(name, rows, opts)
     notes = [_size_note(name, opts), *_TABLE_NOTES.get(name, []),
-             f"DAE history mode of the DAE rows: {opts.dae_history}" + (" (the paper's setting)" if opts.dae_history == "oracle" else ""),
+             f"DAE history mode of the DAE rows: {opts.dae_history}"
+             + (", PRIVILEGED: the DAE is handed the true previous state (the paper's setting); not deployable"
+                if opts.dae_history == "oracle" else ""),
              *_lookahead_notes(opts), *file_notes(rows)]
     table, summaries = aggregate(name, rows, results, owner, notes)
     return _write_table(name, opts, table, rows, summaries, stats)
@@ -520,7 +523,7 @@ def run_fig6(opts: ReproduceOptions) -> dict:
              for m in per_set}
     sets, cases = opts.sizes("fig6")
     png = plot_fig6(per_set, opts.out / "fig6.png", paper,
-                    title=f"Fig. 6: Biased(2) attack, {sets} sets x {cases} cases, DAE history {opts.dae_history}"
+                    title=f"Fig. 6: Biased(2) attack, {sets} sets x {cases} cases, DAE history {dae_history_label(opts.dae_history)}"
                     + (f", PRIVILEGED lookahead {opts.lookahead}" if opts.lookahead != "received" else ""))
     atomic_write_json(opts.out / "fig6.json", {**_meta("fig6", opts, stats), "per_set": per_set, "paper_means": paper})
     return {"png": str(png), "json": str(opts.out / "fig6.json")}
@@ -596,7 +599,7 @@ def run_fig7(opts: ReproduceOptions) -> dict:
         steps = traj.robots.shape[0] - 1
         label = f"({tag}) {method}, {'Biased(2) attack' if attacked else 'no attack'}: {traj.outcome[0]}, {steps} steps"
         if dae:
-            label += f" [DAE history {opts.dae_history}]"
+            label += f" [DAE history {dae_history_label(opts.dae_history)}]"
         panels.append((label, traj))
         plot_trajectory(traj, opts.out / f"fig7{tag}.png", title=label)
         record.append({"panel": tag, "method": method, "attacked": attacked, "outcome": traj.outcome[0], "steps": steps,

@@ -39,7 +39,7 @@ from typing import Any
 import yaml
 
 from .. import __version__
-from .config import EvalConfig, parse_obstacle_range
+from .config import EvalConfig, parse_obstacle_range, privileged_reads
 from ..checkpoint_io import atomic_write_json
 from ..errors import ConfigError
 from ..provenance import git_commit
@@ -357,6 +357,13 @@ def run_sweep(spec: dict | str | Path, out: str | Path, executor: str = "local",
     if privileged:
         notes.append(f"Lookahead modes {', '.join(privileged)} are PRIVILEGED: the planner reads ground truth "
                      "(docs/planner.md \"Lookahead modes\")")
+    if any(r["config"].get("defense") == "dae" and r["config"].get("dae_history", "oracle") == "oracle"
+           for r in rows):
+        notes.append("DAE rows with history oracle are PRIVILEGED: the DAE is handed the true previous state "
+                     "(the paper's setting); not deployable")
+    if any(r["config"].get("defense") == "delorean" for r in rows):
+        notes.append("Delorean rows are PRIVILEGED: Delorean is given the attack window and mask (as the paper "
+                     "simulates it)")
     table = _table(spec["name"], rows, summaries, notes)
     out.mkdir(parents=True, exist_ok=True)
     header = f"<!-- {command} -->\n" if command else ""
@@ -365,7 +372,9 @@ def run_sweep(spec: dict | str | Path, out: str | Path, executor: str = "local",
     meta = {"experiment": "sweep", "name": spec["name"], "spec": spec, "command": command, "version": __version__,
             "commit": git_commit(), **stats}
     rows_out = [{"id": r["id"], "labels": r["labels"], "config": {**r["config"], "obstacles": list(r["config"]["obstacles"])},
-                 "weights": weights_record(EvalConfig(**r["config"])), "summary": s} for r, s in zip(rows, summaries)]
+                 "weights": weights_record(EvalConfig(**r["config"])), "summary": s,
+                 **({"privileged": priv} if (priv := privileged_reads(r["config"])) else {})}
+                for r, s in zip(rows, summaries)]
     atomic_write_json(out / "sweep.json", {**meta, "table": table.to_dict(), "rows": rows_out})
     return {"json": str(out / "sweep.json"), "markdown": str(out / "sweep.md"), "csv": str(out / "sweep.csv"),
             "table": table, "stats": stats}

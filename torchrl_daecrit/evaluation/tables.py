@@ -21,6 +21,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from .config import dae_history_label
 from .protocol import aggregate_sets
 from .stats import ttest
 
@@ -165,7 +166,8 @@ def _m(summary: dict, metric: str, what: str = "mean"):
 
 
 def _history(spec: dict) -> str:
-    return spec["labels"].get("dae_history") or "-"
+    h = spec["labels"].get("dae_history")
+    return dae_history_label(h) if h else "-"
 
 
 # --------------------------------------------------------------------------- builders
