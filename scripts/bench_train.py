@@ -7,7 +7,8 @@
 ``--recipe`` picks the fast recipe whose net, env and settings the RL stages and the update use
 (default ``crit_lstm_fast``; e.g. ``sarl_fast`` for SARL).
 
-One run measures, each in a fresh subprocess (one torch thread):
+One run measures, each in a fresh subprocess (one torch thread; ``--threads N`` gives the package's
+cases N, e.g. both cores on the updates, while the yardstick stays on one):
 
 * the **reference** batch: forward + backward + SGD of a plain ``nn.LSTM(13, 50)`` +
   MLP(56 -> 150 -> 100 -> 100 -> 1) on a pre-built batch of 100 states x 10 obstacles. It
@@ -43,7 +44,19 @@ ROOT = Path(__file__).resolve().parents[1]
 
 
 def reference_batch_s(blocks: int = 5, per_block: int = 50) -> dict:
-    """Median seconds per forward + backward + SGD batch of the plain LSTM + MLP yardstick."""
+    """Median seconds per forward + backward + SGD batch of the plain LSTM + MLP yardstick (one torch
+    thread, whatever ``--threads`` says: the yardstick does not change)."""
+    import torch
+
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    try:
+        return _reference_batch_s(blocks, per_block)
+    finally:
+        torch.set_num_threads(threads)
+
+
+def _reference_batch_s(blocks: int, per_block: int) -> dict:
     import torch
     from torch import nn
 
@@ -72,8 +85,9 @@ def reference_batch_s(blocks: int = 5, per_block: int = 50) -> dict:
     return {"median_s": statistics.median(times), "blocks_s": times}
 
 
-def measure(batches: int, episodes: int, batch: int, extra: list[str], recipe: str = "crit_lstm_fast") -> dict:
-    import torch  # noqa: F401
+def measure(batches: int, episodes: int, batch: int, extra: list[str], recipe: str = "crit_lstm_fast",
+            threads: int = 1) -> dict:
+    import torch
     from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
     from torchrl_daecrit.resources import recipe_path
@@ -86,6 +100,7 @@ def measure(batches: int, episodes: int, batch: int, extra: list[str], recipe: s
     ])
     with tempfile.TemporaryDirectory() as tmp:
         tr = ValueTrainer(cfg, tmp, quiet=True)
+        torch.set_num_threads(threads)  # the trainer sets one thread; --threads overrides it here
         tr._imitation()
         t0 = time.perf_counter()
         tr._rl()
@@ -156,17 +171,18 @@ def update_batch_s(blocks: int = 5, per_block: int = 40, recipe: str = "crit_lst
             "reference_batches_per_update": statistics.median(a / b for a, b in zip(ours, ref))}
 
 
-def worker(cases: list[dict], episodes: int, batch: int, recipe: str = "crit_lstm_fast") -> dict:
-    """One code version's measurements (runs in its own process)."""
+def worker(cases: list[dict], episodes: int, batch: int, recipe: str = "crit_lstm_fast", threads: int = 1) -> dict:
+    """One code version's measurements (runs in its own process; ``threads`` torch threads for the
+    package's cases, one for the yardstick)."""
     import torch
 
-    torch.set_num_threads(1)
+    torch.set_num_threads(threads)
     import torchrl_daecrit
 
     out = []
     ref_before = reference_batch_s()
     for c in cases:
-        m = measure(c["batches"], episodes, batch, c["extra"], recipe)
+        m = measure(c["batches"], episodes, batch, c["extra"], recipe, threads)
         ref_after = reference_batch_s()
         m["name"] = c["name"]
         # the yardstick timed just before and just after the case (the load changes over minutes)
@@ -174,7 +190,8 @@ def worker(cases: list[dict], episodes: int, batch: int, recipe: str = "crit_lst
         m["reference_batches_per_episode"] = m["s_per_episode"] / m["reference_batch_s"]
         out.append(m)
         ref_before = ref_after
-    return {"package": str(Path(torchrl_daecrit.__file__).parent), "recipe": recipe,
+    torch.set_num_threads(threads)
+    return {"package": str(Path(torchrl_daecrit.__file__).parent), "recipe": recipe, "torch_threads": threads,
             "update_batch": update_batch_s(recipe=recipe), "cases": out}
 
 
@@ -186,11 +203,11 @@ ASYNC_CASE = {"name": "paper_async", "batches": 100, "extra": ["rl.async=true"]}
 
 
 def run_worker(root: Path, cases: list[dict], args) -> dict:
-    env = dict(os.environ, PYTHONPATH=str(root), OMP_NUM_THREADS="1")
+    env = dict(os.environ, PYTHONPATH=str(root), OMP_NUM_THREADS=str(args.threads))
     load_before = os.getloadavg()
     proc = subprocess.run(
         [sys.executable, str(Path(__file__).resolve()), "--worker", json.dumps(cases), "--episodes", str(args.episodes),
-         "--batch", str(args.batch), "--recipe", args.recipe],
+         "--batch", str(args.batch), "--recipe", args.recipe, "--threads", str(args.threads)],
         cwd=root, env=env, capture_output=True, text=True,
     )
     if proc.returncode != 0:
@@ -214,13 +231,18 @@ def main() -> None:
     ap.add_argument("--baseline-commit", default=None, help="also measure this commit (a git worktree of it)")
     ap.add_argument("--no-async", action="store_true", help="skip the rl.async=true case")
     ap.add_argument("--from-run", default=None, help="a finished run directory to report")
+    ap.add_argument("--threads", type=int, default=1,
+                    help="torch threads for the package's cases (the yardstick always runs on one); default 1")
     ap.add_argument("--worker", default=None, help=argparse.SUPPRESS)
     args = ap.parse_args()
+    if args.threads < 1:
+        ap.error(f"--threads must be >= 1, got {args.threads}")
     if args.worker is not None:
-        print(json.dumps(worker(json.loads(args.worker), args.episodes, args.batch, args.recipe)))
+        print(json.dumps(worker(json.loads(args.worker), args.episodes, args.batch, args.recipe, args.threads)))
         return
     out: dict = {"machine": {"cpus": os.cpu_count(), "platform": platform.platform(), "load_avg_start": os.getloadavg()},
-                 "episodes": args.episodes, "env_batch": args.batch, "recipe": args.recipe, "commit": git_head(ROOT)}
+                 "episodes": args.episodes, "env_batch": args.batch, "recipe": args.recipe, "torch_threads": args.threads,
+                 "commit": git_head(ROOT)}
     cases = CASES + ([] if args.no_async else [ASYNC_CASE])
     out["current"] = run_worker(ROOT, cases, args)
     if args.baseline_commit:
