@@ -3,6 +3,7 @@
     python scripts/bench_train.py --json out/bench_train.json [--episodes 64] [--baseline-commit SHA]
     python scripts/bench_train.py --json out/bench_train.json --from-run runs/crit_lstm_fast
     python scripts/bench_train.py --json out/bench_train_sarl.json --recipe sarl_fast --no-async
+    python scripts/bench_train.py --json out/update_t2.json --recipe sarl_fast --update-only --threads 2
 
 ``--recipe`` picks the fast recipe whose net, env and settings the RL stages and the update use
 (default ``crit_lstm_fast``; e.g. ``sarl_fast`` for SARL).
@@ -231,6 +232,8 @@ def main() -> None:
     ap.add_argument("--baseline-commit", default=None, help="also measure this commit (a git worktree of it)")
     ap.add_argument("--no-async", action="store_true", help="skip the rl.async=true case")
     ap.add_argument("--from-run", default=None, help="a finished run directory to report")
+    ap.add_argument("--update-only", action="store_true",
+                    help="only the update batch against the yardstick (no RL stages, no baseline)")
     ap.add_argument("--threads", type=int, default=1,
                     help="torch threads for the package's cases (the yardstick always runs on one); default 1")
     ap.add_argument("--worker", default=None, help=argparse.SUPPRESS)
@@ -243,9 +246,9 @@ def main() -> None:
     out: dict = {"machine": {"cpus": os.cpu_count(), "platform": platform.platform(), "load_avg_start": os.getloadavg()},
                  "episodes": args.episodes, "env_batch": args.batch, "recipe": args.recipe, "torch_threads": args.threads,
                  "commit": git_head(ROOT)}
-    cases = CASES + ([] if args.no_async else [ASYNC_CASE])
+    cases = [] if args.update_only else CASES + ([] if args.no_async else [ASYNC_CASE])
     out["current"] = run_worker(ROOT, cases, args)
-    if args.baseline_commit:
+    if args.baseline_commit and not args.update_only:
         with tempfile.TemporaryDirectory() as tmp:
             wt = Path(tmp) / "baseline"
             subprocess.run(["git", "worktree", "add", "--detach", str(wt), args.baseline_commit], cwd=ROOT, check=True,
@@ -271,8 +274,9 @@ def main() -> None:
         cur = {c["name"]: c for c in out["current"]["cases"]}
         for c in out["baseline"]["cases"]:
             summary[f"speedup/{c['name']}"] = round(c["s_per_episode"] / cur[c["name"]]["s_per_episode"], 2)
-    paper = next(c for c in out["current"]["cases"] if c["name"] == "paper")
-    out["paper_scale_rl_30k_episodes_s_estimate"] = 30000 * paper["s_per_episode"]
+    paper = next((c for c in out["current"]["cases"] if c["name"] == "paper"), None)
+    if paper is not None:
+        out["paper_scale_rl_30k_episodes_s_estimate"] = 30000 * paper["s_per_episode"]
     out["summary"] = summary
     if args.from_run:
         meta = json.loads((Path(args.from_run) / "metrics.json").read_text())

@@ -39,3 +39,17 @@ def test_threads_below_one_is_refused_by_name(tmp_path):
     assert proc.returncode == 2
     assert "--threads must be >= 1, got 0" in proc.stderr
     assert not (tmp_path / "b.json").exists()
+
+
+def test_update_only_measures_the_update_against_the_yardstick(tmp_path):
+    out = tmp_path / "u.json"
+    proc = subprocess.run([sys.executable, str(SCRIPT), "--update-only", "--threads", "2", "--json", str(out)],
+                          capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    import json
+
+    res = json.loads(out.read_text())
+    assert res["torch_threads"] == 2 and res["current"]["torch_threads"] == 2
+    assert res["current"]["cases"] == [] and "paper_scale_rl_30k_episodes_s_estimate" not in res
+    ub = res["current"]["update_batch"]
+    assert ub["median_s"] > 0 and ub["reference_batches_per_update"] > 0 and len(ub["reference_blocks_s"]) == 5

@@ -308,3 +308,18 @@ def test_privileged_lookahead_trains_acts_and_is_named(tmp_path, monkeypatch):
     assert "PRIVILEGED" in json.loads((tmp_path / "metrics.json").read_text())["lookahead"]
     _, payload = load_planner(tmp_path / "planner.pt")
     assert payload["meta"]["lookahead"].startswith("simulator (PRIVILEGED")
+
+
+def test_threads_key_sets_the_trainers_torch_threads(tmp_path):
+    """``threads: N`` gives the training process N torch threads; the default stays one."""
+    from torchrl_daecrit.training.value_rl import ValueTrainer
+
+    before = torch.get_num_threads()
+    try:
+        assert load_recipe(TINY)["threads"] == 1
+        ValueTrainer(load_recipe(TINY, ["threads=2"]), tmp_path / "two", quiet=True)
+        assert torch.get_num_threads() == 2
+        ValueTrainer(load_recipe(TINY), tmp_path / "one", quiet=True)
+        assert torch.get_num_threads() == 1
+    finally:
+        torch.set_num_threads(before)

@@ -43,6 +43,10 @@ DEFAULTS: dict[str, Any] = {
     "name": "run",
     "net": "crit_lstm",
     "seed": 0,
+    # torch intra-op threads of the training process (imitation, updates, validation; the async sampler
+    # thread keeps one). 1 (default): a seeded run is bit-for-bit reproducible. N > 1 spreads each GEMM
+    # over N cores: the same maths, values equal to float rounding only (docs/training.md "Threads")
+    "threads": 1,
     "env": {
         "obstacles": [1, 10],
         "batch": 32,  # parallel episodes collected by the Collector
@@ -116,6 +120,7 @@ DEFAULTS: dict[str, Any] = {
 _MAX_SEED = 2**31 - 1
 _RANGES = {
     "seed": (0, _MAX_SEED),
+    "threads": (1, 256),
     "env.batch": (1, 1024),
     "imitation.episodes": (0, None),
     "imitation.epochs": (0, None),

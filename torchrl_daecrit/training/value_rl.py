@@ -60,7 +60,7 @@ class ValueTrainer:
         self.resume = resume
         self.force = force
         self.dir = RunDir(self.run_dir)
-        torch.set_num_threads(1)
+        torch.set_num_threads(cfg.get("threads", 1))
         torch.manual_seed(cfg["seed"])
         self.learner = Learner(cfg)
         self._logger = None  # created on first use, after the run folder is checked (it writes RUN/tb)
