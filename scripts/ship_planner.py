@@ -4,18 +4,57 @@
 
 The sidecar (``checkpoints/NAME.json``) records the command that trains the run again, the
 recipe, the commit, the episode/update counts, wall times, the validation history and the
-final evaluation, all read from ``RUN_DIR/metrics.json``.
+final evaluation, all read from ``RUN_DIR/metrics.json``. The command carries the run's
+overrides: every key where ``RUN_DIR/config.yaml`` (the resolved config the run used) differs
+from the recipe as shipped, as ``key=value`` (e.g. ``rl.episodes=5000``).
 """
 from __future__ import annotations
 
 import argparse
 import json
+import shlex
 import shutil
 import sys
 from pathlib import Path
 
+import yaml
+
 from torchrl_daecrit.checkpoint_io import atomic_write_json
+from torchrl_daecrit.errors import ConfigError
 from torchrl_daecrit.models.checkpoints import load_planner
+from torchrl_daecrit.resources import recipe_path
+from torchrl_daecrit.training.config import load_recipe
+
+
+def _leaves(cfg: dict, prefix: str = "") -> dict:
+    out = {}
+    for k, v in cfg.items():
+        if isinstance(v, dict) and v:
+            out.update(_leaves(v, f"{prefix}{k}."))
+        else:
+            out[f"{prefix}{k}"] = v
+    return out
+
+
+def _yaml_value(v) -> str:
+    text = yaml.safe_dump(v, default_flow_style=True, width=10**9).strip()
+    return text[: -len("...")].strip() if text.endswith("...") else text
+
+
+def run_overrides(run_dir: Path, recipe: str) -> list[str]:
+    """``key=value`` for every leaf where the run's ``config.yaml`` differs from ``recipe`` as shipped
+    (none without a ``config.yaml`` or a readable recipe); each is shell-quoted where it needs to be."""
+    saved_path = run_dir / "config.yaml"
+    if not saved_path.is_file():
+        return []
+    saved = _leaves(yaml.safe_load(saved_path.read_text()) or {})
+    try:
+        base = _leaves(load_recipe(recipe_path(recipe)))
+    except (ConfigError, OSError) as err:  # e.g. a recipe outside recipes/: ship, but say the command is partial
+        print(f"warning: recipe {recipe!r} cannot be read ({err}); the sidecar's command lists no overrides",
+              file=sys.stderr)
+        return []
+    return [shlex.quote(f"{k}={_yaml_value(v)}") for k, v in saved.items() if k not in base or base[k] != v]
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -39,7 +78,8 @@ def main(argv: list[str] | None = None) -> int:
     shutil.copyfile(src, dest)
     side = {
         "file": dest.name,
-        "command": f"daecrit train {recipe} --out runs/{m['recipe']} --quiet",
+        "command": " ".join(["daecrit train", recipe, *run_overrides(args.run_dir, recipe),
+                             f"--out runs/{args.run_dir.name} --quiet"]),
         "recipe": recipe,
         "commit": m.get("commit"),
         "init_checkpoint": m.get("init_checkpoint"),

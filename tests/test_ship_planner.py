@@ -50,3 +50,30 @@ def test_unfinished_run_is_a_clear_error(tmp_path):
     proc = _run(tmp_path / "nope", "cadrl", "--dest", tmp_path / "ck")
     assert proc.returncode != 0 and "planner.pt" in proc.stderr and "Traceback" not in proc.stderr
     assert not (tmp_path / "ck").exists()
+
+
+def test_command_carries_the_runs_overrides(tmp_path):
+    """The sidecar's command lists every key where the run's config.yaml differs from the shipped recipe."""
+    import yaml
+
+    from torchrl_daecrit.resources import recipe_path
+    from torchrl_daecrit.training.config import load_recipe
+
+    run = tmp_path / "runs" / "sarl_leg1"
+    run.mkdir(parents=True)
+    save_planner(run / "planner.pt", make_value_net("sarl"), net="sarl")
+    cfg = load_recipe(recipe_path("sarl"), ["rl.episodes=5000", "sensing=[ideal, lidar]", "defense.options.rollback=12"])
+    (run / "config.yaml").write_text(yaml.safe_dump(cfg, sort_keys=False))
+    metrics = {"recipe": "sarl", "episodes": 5024, "updates": 502400, "wall_s_rl": 1.0, "final_eval": {"success": 1.0},
+               "validation": []}
+    (run / "metrics.json").write_text(json.dumps(metrics))
+    proc = _run(run, "sarl_paper5k", "--dest", tmp_path / "ck")
+    assert proc.returncode == 0, proc.stderr
+    command = json.loads((tmp_path / "ck" / "sarl_paper5k.json").read_text())["command"]
+    assert command == ("daecrit train recipes/sarl.yaml 'sensing=[ideal, lidar]' defense.options.rollback=12 "
+                       "rl.episodes=5000 --out runs/sarl_leg1 --quiet"), command
+    # the listed overrides rebuild the run's config exactly
+    import shlex
+
+    args = shlex.split(command)[3:-3]
+    assert load_recipe(recipe_path("sarl"), args) == cfg
