@@ -191,7 +191,6 @@ def worker(cases: list[dict], episodes: int, batch: int, recipe: str = "crit_lst
         m["reference_batches_per_episode"] = m["s_per_episode"] / m["reference_batch_s"]
         out.append(m)
         ref_before = ref_after
-    torch.set_num_threads(threads)
     return {"package": str(Path(torchrl_daecrit.__file__).parent), "recipe": recipe, "torch_threads": threads,
             "update_batch": update_batch_s(recipe=recipe), "cases": out}
 

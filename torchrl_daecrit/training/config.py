@@ -45,7 +45,7 @@ DEFAULTS: dict[str, Any] = {
     "seed": 0,
     # torch intra-op threads of the training process (imitation, updates, validation; the async sampler
     # thread keeps one). 1 (default): a seeded run is bit-for-bit reproducible. N > 1 spreads each GEMM
-    # over N cores: the same maths, values equal to float rounding only (docs/training.md "Threads")
+    # over N cores: the same maths, values equal to float rounding only (docs/training.md "Speed")
     "threads": 1,
     "env": {
         "obstacles": [1, 10],
