@@ -5,6 +5,9 @@ PY ?= python3
 VENV ?= .venv
 BIN := $(VENV)/bin
 EXTRAS ?= test
+# pytest-xdist workers for `make test` (the machine's 2 cores; whole files per worker, so a module's
+# fixtures are built once); TEST_WORKERS=0 runs the suite in one process.
+TEST_WORKERS ?= 2
 comma := ,
 STAMP := $(VENV)/.installed-$(subst $(comma),-,$(EXTRAS))
 
@@ -24,7 +27,7 @@ demo: $(STAMP)
 	$(BIN)/daecrit demo --out out/demo
 
 test: $(STAMP)
-	OMP_NUM_THREADS=1 $(BIN)/python -m pytest -q tests
+	OMP_NUM_THREADS=1 $(BIN)/python -m pytest -q tests -n $(TEST_WORKERS) --dist loadfile
 
 bench: $(STAMP)
 	$(BIN)/python scripts/bench_env.py --json out/bench_env.json
