@@ -46,7 +46,7 @@ from torchrl_daecrit.evaluation import executors, protocol
 from torchrl_daecrit.evaluation.planners import make_planner
 
 #: Left out when pairing cells: the backend, and the paths the cell key also leaves out (SHA-256 fields stay).
-_IGNORED = ("orca_backend", *executors._PATH_FIELDS)
+_IGNORED = ("orca_backend", *executors.PATH_FIELDS)
 
 
 def _load(run_dir: str) -> dict[str, dict]:

@@ -160,7 +160,8 @@ def test_bad_sensing_is_a_config_error_naming_the_value(spec, words):
 
 def test_same_seed_same_draws_other_seed_other_draws():
     def run(seed):
-        env = TransformedEnv(LinearMockCrowd(batch_size=3, n=4, lengths=[2, 6, 6], seed=0), make_sensing("radar", seed=seed))
+        base = LinearMockCrowd(batch_size=3, n=4, lengths=[2, 6, 6], seed=0)
+        env = TransformedEnv(base, make_sensing("radar", seed=seed))
         return env.rollout(5, break_when_any_done=False)
 
     a, b, c = run(4), run(4), run(5)

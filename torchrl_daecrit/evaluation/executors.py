@@ -42,6 +42,7 @@ from .config import EvalConfig
 __all__ = [
     "EXECUTORS",
     "CellsFailed",
+    "PATH_FIELDS",
     "cell_config",
     "cell_key",
     "make_cell",
@@ -53,7 +54,7 @@ __all__ = [
 #: EvalConfig fields that are not part of a cell (a cell is one set; no per-case dump switch).
 _NOT_IN_CELL = ("sets", "per_case", "extra")
 #: Cell fields left out of the key (paths: the SHA-256 fields identify the files).
-_PATH_FIELDS = ("checkpoint", "defense_checkpoint")
+PATH_FIELDS = ("checkpoint", "defense_checkpoint")
 #: Fields of every cell result (:func:`run_cell`); a cell file without one of them is recomputed.
 RESULT_FIELDS = ("key", "cell", "version", "metrics", "per_robot", "outcomes", "nav_times", "steps",
                  "episodes", "wall_time_s")
@@ -91,12 +92,12 @@ def cell_config(cell: dict) -> EvalConfig:
 
 def cell_key(cell: dict) -> str:
     """Stable 20-hex-digit key of a cell (its content without the file paths)."""
-    content = {k: v for k, v in cell.items() if k not in _PATH_FIELDS}
+    content = {k: v for k, v in cell.items() if k not in PATH_FIELDS}
     return hashlib.sha256(json.dumps(content, sort_keys=True).encode()).hexdigest()[:20]
 
 
 def _check_weights(cell: dict) -> None:
-    for path_key in _PATH_FIELDS:
+    for path_key in PATH_FIELDS:
         path = cell.get(path_key)
         want = cell.get(f"{path_key}_sha256")
         if path is not None and want is not None and file_sha256(path) != want:
@@ -142,8 +143,8 @@ def stale_reason(data, cell: dict) -> str | None:
         return "its 'metrics' or 'cell' is not a JSON object"
     if data["version"] != __version__:
         return f"it was written by torchrl_daecrit {data['version']!r}, this is {__version__!r}"
-    stored = {k: v for k, v in data["cell"].items() if k not in _PATH_FIELDS}
-    if stored != {k: v for k, v in cell.items() if k not in _PATH_FIELDS}:
+    stored = {k: v for k, v in data["cell"].items() if k not in PATH_FIELDS}
+    if stored != {k: v for k, v in cell.items() if k not in PATH_FIELDS}:
         return "it holds another cell (its recorded config differs)"
     return None
 
@@ -228,7 +229,7 @@ def _ray_cell_task(cell: dict, refs: dict, cell_fn: Callable | None) -> dict:
 
     torch.set_num_threads(1)
     local = dict(cell)
-    for k in _PATH_FIELDS:
+    for k in PATH_FIELDS:
         local[k] = localize(cell.get(k), cell.get(f"{k}_sha256"), refs.get(k))
     res = (cell_fn or run_cell)(local, _WORKER_CACHE)
     res["cell"] = dict(cell)  # the driver's paths, whatever this node used
@@ -255,11 +256,11 @@ def _run_ray(cells: list[dict], on_result: Callable[[int, dict], None], progress
     ray = ensure_ray(ray_address, workers)
     files: dict[str, str] = {}
     for c in cells:
-        for k in _PATH_FIELDS:
+        for k in PATH_FIELDS:
             if c.get(k) and c.get(f"{k}_sha256"):
                 files.setdefault(c[f"{k}_sha256"], c[k])
     refs = ship_files(ray, files)
-    args = [(c, {k: refs.get(c.get(f"{k}_sha256")) for k in _PATH_FIELDS}, cell_fn) for c in cells]
+    args = [(c, {k: refs.get(c.get(f"{k}_sha256")) for k in PATH_FIELDS}, cell_fn) for c in cells]
     return run_tasks(_ray_cell_task, args, on_result, max_retries=max_retries, progress=progress, desc=desc)
 
 
