@@ -90,10 +90,14 @@ def cell_config(cell: dict) -> EvalConfig:
     return EvalConfig(sets=1, **kw)
 
 
+def _content(cell: dict) -> dict:
+    """A cell without its file paths (:data:`PATH_FIELDS`; the SHA-256 fields identify the files)."""
+    return {k: v for k, v in cell.items() if k not in PATH_FIELDS}
+
+
 def cell_key(cell: dict) -> str:
     """Stable 20-hex-digit key of a cell (its content without the file paths)."""
-    content = {k: v for k, v in cell.items() if k not in PATH_FIELDS}
-    return hashlib.sha256(json.dumps(content, sort_keys=True).encode()).hexdigest()[:20]
+    return hashlib.sha256(json.dumps(_content(cell), sort_keys=True).encode()).hexdigest()[:20]
 
 
 def _check_weights(cell: dict) -> None:
@@ -143,8 +147,7 @@ def stale_reason(data, cell: dict) -> str | None:
         return "its 'metrics' or 'cell' is not a JSON object"
     if data["version"] != __version__:
         return f"it was written by torchrl_daecrit {data['version']!r}, this is {__version__!r}"
-    stored = {k: v for k, v in data["cell"].items() if k not in PATH_FIELDS}
-    if stored != {k: v for k, v in cell.items() if k not in PATH_FIELDS}:
+    if _content(data["cell"]) != _content(cell):
         return "it holds another cell (its recorded config differs)"
     return None
 
